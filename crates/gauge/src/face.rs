@@ -1,0 +1,1 @@
+//! Front-view drawing (being written).

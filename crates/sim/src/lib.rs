@@ -1,1 +1,3 @@
-//! placeholder
+//! Simulator (being written).
+pub mod radiance;
+pub mod rng;

@@ -806,3 +806,156 @@ const ANGLE_TOLERANCE_DEG: f64 = 1e-9;
 fn is_whole(x: f64) -> bool {
     (x - x.round()).abs() < 1e-6
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::builtin::{builtin, builtins};
+    use proptest::prelude::*;
+
+    fn field_of(err: GaugeError) -> String {
+        match err {
+            GaugeError::Invalid { field, .. } => field,
+            other => panic!("expected an Invalid error, got {other}"),
+        }
+    }
+
+    fn type1_with(edit: impl FnOnce(&mut GaugeSpec)) -> Result<(), GaugeError> {
+        let mut spec = builtin("paper-type1").unwrap();
+        edit(&mut spec);
+        spec.validate()
+    }
+
+    #[test]
+    fn max_below_min_names_scale_max() {
+        let err = type1_with(|s| s.scale.max = -1.0).unwrap_err();
+        assert!(err.to_string().contains("scale.max must exceed scale.min"), "{err}");
+        assert_eq!(field_of(err), "scale.max");
+    }
+
+    #[test]
+    fn bad_fields_are_named() {
+        let cases: Vec<(&str, Box<dyn FnOnce(&mut GaugeSpec)>)> = vec![
+            ("dial_diameter_mm", Box::new(|s| s.dial_diameter_mm = 0.0)),
+            ("scale.minor_division", Box::new(|s| s.scale.minor_division = 0.03)),
+            ("scale.major_division", Box::new(|s| s.scale.major_division = 0.05)),
+            ("scale.numerals", Box::new(|s| s.scale.numerals = vec![2.0])),
+            ("pointer.length_mm", Box::new(|s| s.pointer.length_mm = 80.0)),
+            ("pointer.lift_mm", Box::new(|s| s.pointer.lift_mm = -1.0)),
+            ("face.scale_radius", Box::new(|s| s.face.scale_radius = 1.5)),
+            ("scale.max_angle_deg", Box::new(|s| s.scale.max_angle_deg = Some(400.0))),
+            ("scale.wraps", Box::new(|s| s.scale.wraps = true)),
+            (
+                "scale.points",
+                Box::new(|s| {
+                    s.scale.min_angle_deg = None;
+                    s.scale.max_angle_deg = None;
+                    s.scale.points = vec![[0.0, -45.0], [0.6, 10.0], [0.5, 20.0], [1.0, 45.0]];
+                }),
+            ),
+        ];
+        for (field, edit) in cases {
+            let err = type1_with(edit).expect_err(field);
+            assert_eq!(field_of(err), field);
+        }
+    }
+
+    #[test]
+    fn unknown_keys_are_refused() {
+        let text = builtin_text("paper-type2").replace("unit = \"mA\"", "unit = \"mA\"\ncolour = 3");
+        let err = GaugeSpec::from_toml_str(&text, "x.toml").unwrap_err().to_string();
+        assert!(err.contains("colour"), "{err}");
+        let text = builtin_text("paper-type2").replace("minor_division", "minor_divison");
+        let err = GaugeSpec::from_toml_str(&text, "x.toml").unwrap_err().to_string();
+        assert!(err.contains("minor_divison"), "{err}");
+    }
+
+    #[test]
+    fn bad_colour_is_explained() {
+        let text = builtin_text("paper-type2").replace("#fbfbf7", "white");
+        let err = GaugeSpec::from_toml_str(&text, "x.toml").unwrap_err().to_string();
+        assert!(err.contains("#rrggbb"), "{err}");
+    }
+
+    #[test]
+    fn toml_round_trips() {
+        for spec in builtins() {
+            let again = GaugeSpec::from_toml_str(&spec.to_toml_string(), "again").unwrap();
+            assert_eq!(again, spec);
+        }
+    }
+
+    #[test]
+    fn angles_outside_the_sweep_have_no_value() {
+        let t1 = builtin("paper-type1").unwrap();
+        assert_eq!(t1.value_from_angle(180.0), None);
+        assert_eq!(t1.value_from_angle(-45.0), Some(0.0));
+        assert_eq!(t1.value_from_angle(315.0), Some(0.0));
+        assert!((t1.value_from_angle(22.5).unwrap() - 0.75).abs() < 1e-12);
+        assert_eq!(t1.angle_from_value(1.5), None);
+    }
+
+    #[test]
+    fn wrapping_dial_reads_modulo_a_turn() {
+        let w = builtin("water-meter-dial").unwrap();
+        assert_eq!(w.value_from_angle(0.0), Some(0.0));
+        assert_eq!(w.value_from_angle(360.0), Some(0.0));
+        assert!((w.value_from_angle(-36.0).unwrap() - 9.0).abs() < 1e-12);
+        assert!((w.value_from_angle(90.0).unwrap() - 2.5).abs() < 1e-12);
+        assert_eq!(w.minor_tick_values().len(), 20);
+    }
+
+    #[test]
+    fn ticks_and_numerals_follow_the_scale() {
+        let t3 = builtin("paper-type3").unwrap();
+        assert_eq!(t3.minor_tick_values().len(), 51);
+        assert_eq!(t3.major_tick_values().len(), 11);
+        assert_eq!(t3.numeral_text(4.0), "4");
+        let t1 = builtin("paper-type1").unwrap();
+        assert_eq!(t1.numeral_text(0.4), "0.4");
+    }
+
+    fn builtin_text(name: &str) -> String {
+        crate::builtin::BUILTIN_SPECS
+            .iter()
+            .find(|(n, _)| *n == name)
+            .unwrap()
+            .1
+            .to_string()
+    }
+
+    fn piecewise() -> GaugeSpec {
+        let mut s = builtin("paper-type3").unwrap();
+        s.scale.min_angle_deg = None;
+        s.scale.max_angle_deg = None;
+        // A compressed low end, as on many AC ammeters.
+        s.scale.points = vec![[0.0, -135.0], [2.0, -110.0], [6.0, 20.0], [10.0, 135.0]];
+        s.validate().unwrap();
+        s
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 512, rng_seed: proptest::test_runner::RngSeed::Fixed(1), ..ProptestConfig::default() })]
+
+        #[test]
+        fn value_angle_round_trip(t in 0.0f64..=1.0, which in 0usize..6) {
+            let spec = if which == 5 { piecewise() } else { builtins()[which].clone() };
+            let v = spec.scale.min + t * (spec.scale.max - spec.scale.min);
+            let a = spec.angle_from_value(v).unwrap();
+            let back = spec.value_from_angle(a).unwrap();
+            let close = (back - v).abs() < 1e-9
+                || (spec.scale.wraps && (back - v).abs() > spec.scale.max - spec.scale.min - 1e-9);
+            prop_assert!(close, "{} {v} -> {a} -> {back}", spec.name);
+        }
+
+        #[test]
+        fn angle_value_round_trip(t in 0.0f64..1.0, which in 0usize..6, turns in -2i32..3) {
+            let spec = if which == 5 { piecewise() } else { builtins()[which].clone() };
+            let a = spec.start_angle_deg() + t * (spec.end_angle_deg() - spec.start_angle_deg());
+            let shifted = a + 360.0 * turns as f64;
+            let v = spec.value_from_angle(shifted).unwrap();
+            let back = spec.angle_from_value(v).unwrap();
+            prop_assert!((back - a).abs() < 1e-7, "{} {a} -> {v} -> {back}", spec.name);
+        }
+    }
+}

@@ -24,4 +24,8 @@ pub mod spec;
 
 pub use builtin::{builtin, builtin_names, builtins};
 pub use error::GaugeError;
+pub use face::{
+    TemplateKind, render_dial, render_face, render_housing, render_pointer,
+    render_pointer_at_angle, render_template,
+};
 pub use spec::{FaceFrame, GaugeSpec};

@@ -1,1 +1,0 @@
-//! Front-view drawing (being written).

@@ -1,1 +1,32 @@
-fn main() {}
+//! The `gaugebot` command. `main` parses the arguments and calls [`run`]; each subcommand
+//! lives in [`cmd`] and maps to library calls.
+
+mod args;
+mod cmd;
+
+use std::process::ExitCode;
+
+use clap::Parser;
+
+fn main() -> ExitCode {
+    let cli = args::Cli::parse();
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(err) => {
+            eprintln!("error: {err:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// Runs one parsed command line.
+fn run(cli: args::Cli) -> anyhow::Result<()> {
+    match cli.command {
+        args::Command::Gauges(a) => cmd::gauges::run(&a),
+        args::Command::Render(a) => match a.what {
+            args::RenderWhat::Face(f) => cmd::render::face(&f),
+            args::RenderWhat::Scene(s) => cmd::render::scene(&s),
+        },
+        args::Command::Dataset(a) => cmd::dataset::run(&a),
+    }
+}

@@ -8,7 +8,10 @@ pub const BUILTIN_SPECS: [(&str, &str); 5] = [
     ("paper-type1", include_str!("../specs/paper-type1.toml")),
     ("paper-type2", include_str!("../specs/paper-type2.toml")),
     ("paper-type3", include_str!("../specs/paper-type3.toml")),
-    ("water-meter-dial", include_str!("../specs/water-meter-dial.toml")),
+    (
+        "water-meter-dial",
+        include_str!("../specs/water-meter-dial.toml"),
+    ),
     ("psi-200", include_str!("../specs/psi-200.toml")),
 ];
 

@@ -391,12 +391,11 @@ impl GaugeSpec {
             source,
         })?;
         let mut spec = GaugeSpec::from_toml_str(&text, &path.display().to_string())?;
-        if let Template::Photo { path: photo, .. } = &mut spec.template {
-            if photo.is_relative() {
-                if let Some(dir) = path.parent() {
-                    *photo = dir.join(&*photo);
-                }
-            }
+        if let Template::Photo { path: photo, .. } = &mut spec.template
+            && photo.is_relative()
+            && let Some(dir) = path.parent()
+        {
+            *photo = dir.join(&*photo);
         }
         Ok(spec)
     }
@@ -427,10 +426,7 @@ impl GaugeSpec {
         }
         let s = &self.scale;
         if !(s.min.is_finite() && s.max.is_finite()) {
-            return bad(
-                "scale.min",
-                "scale.min and scale.max must be finite".into(),
-            );
+            return bad("scale.min", "scale.min and scale.max must be finite".into());
         }
         if s.max <= s.min {
             return bad("scale.max", "scale.max must exceed scale.min".into());
@@ -439,8 +435,7 @@ impl GaugeSpec {
             let (Some(a0), Some(a1)) = (s.min_angle_deg, s.max_angle_deg) else {
                 return bad(
                     "scale.points",
-                    "give scale.points or both scale.min_angle_deg and scale.max_angle_deg"
-                        .into(),
+                    "give scale.points or both scale.min_angle_deg and scale.max_angle_deg".into(),
                 );
             };
             if !(a0.is_finite() && a1.is_finite()) || a0 == a1 {
@@ -458,7 +453,10 @@ impl GaugeSpec {
                 );
             }
             if s.points.len() < 2 {
-                return bad("scale.points", "scale.points needs at least two points".into());
+                return bad(
+                    "scale.points",
+                    "scale.points needs at least two points".into(),
+                );
             }
             if s.points.iter().flatten().any(|x| !x.is_finite()) {
                 return bad("scale.points", "scale.points must be finite numbers".into());
@@ -519,8 +517,9 @@ impl GaugeSpec {
                 "scale.minor_division gives more than 1000 ticks".into(),
             );
         }
-        if !(s.major_division.is_finite() && s.major_division >= s.minor_division)
-            || !is_whole(s.major_division / s.minor_division)
+        if !(s.major_division.is_finite()
+            && s.major_division >= s.minor_division
+            && is_whole(s.major_division / s.minor_division))
         {
             return bad(
                 "scale.major_division",
@@ -602,7 +601,10 @@ impl GaugeSpec {
             );
         }
         if !(h.depth_mm.is_finite() && h.depth_mm >= 0.0) {
-            return bad("housing.depth_mm", "housing.depth_mm must not be negative".into());
+            return bad(
+                "housing.depth_mm",
+                "housing.depth_mm must not be negative".into(),
+            );
         }
         if let Template::Photo {
             pivot_px,
@@ -829,21 +831,37 @@ mod tests {
     #[test]
     fn max_below_min_names_scale_max() {
         let err = type1_with(|s| s.scale.max = -1.0).unwrap_err();
-        assert!(err.to_string().contains("scale.max must exceed scale.min"), "{err}");
+        assert!(
+            err.to_string().contains("scale.max must exceed scale.min"),
+            "{err}"
+        );
         assert_eq!(field_of(err), "scale.max");
     }
 
     #[test]
     fn bad_fields_are_named() {
-        let cases: Vec<(&str, Box<dyn FnOnce(&mut GaugeSpec)>)> = vec![
+        type Edit = Box<dyn FnOnce(&mut GaugeSpec)>;
+        let cases: Vec<(&str, Edit)> = vec![
             ("dial_diameter_mm", Box::new(|s| s.dial_diameter_mm = 0.0)),
-            ("scale.minor_division", Box::new(|s| s.scale.minor_division = 0.03)),
-            ("scale.major_division", Box::new(|s| s.scale.major_division = 0.05)),
+            (
+                "scale.minor_division",
+                Box::new(|s| s.scale.minor_division = 0.03),
+            ),
+            (
+                "scale.major_division",
+                Box::new(|s| s.scale.major_division = 0.05),
+            ),
             ("scale.numerals", Box::new(|s| s.scale.numerals = vec![2.0])),
-            ("pointer.length_mm", Box::new(|s| s.pointer.length_mm = 80.0)),
+            (
+                "pointer.length_mm",
+                Box::new(|s| s.pointer.length_mm = 80.0),
+            ),
             ("pointer.lift_mm", Box::new(|s| s.pointer.lift_mm = -1.0)),
             ("face.scale_radius", Box::new(|s| s.face.scale_radius = 1.5)),
-            ("scale.max_angle_deg", Box::new(|s| s.scale.max_angle_deg = Some(400.0))),
+            (
+                "scale.max_angle_deg",
+                Box::new(|s| s.scale.max_angle_deg = Some(400.0)),
+            ),
             ("scale.wraps", Box::new(|s| s.scale.wraps = true)),
             (
                 "scale.points",
@@ -862,18 +880,25 @@ mod tests {
 
     #[test]
     fn unknown_keys_are_refused() {
-        let text = builtin_text("paper-type2").replace("unit = \"mA\"", "unit = \"mA\"\ncolour = 3");
-        let err = GaugeSpec::from_toml_str(&text, "x.toml").unwrap_err().to_string();
+        let text =
+            builtin_text("paper-type2").replace("unit = \"mA\"", "unit = \"mA\"\ncolour = 3");
+        let err = GaugeSpec::from_toml_str(&text, "x.toml")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("colour"), "{err}");
         let text = builtin_text("paper-type2").replace("minor_division", "minor_divison");
-        let err = GaugeSpec::from_toml_str(&text, "x.toml").unwrap_err().to_string();
+        let err = GaugeSpec::from_toml_str(&text, "x.toml")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("minor_divison"), "{err}");
     }
 
     #[test]
     fn bad_colour_is_explained() {
         let text = builtin_text("paper-type2").replace("#fbfbf7", "white");
-        let err = GaugeSpec::from_toml_str(&text, "x.toml").unwrap_err().to_string();
+        let err = GaugeSpec::from_toml_str(&text, "x.toml")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("#rrggbb"), "{err}");
     }
 

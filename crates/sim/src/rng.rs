@@ -16,7 +16,9 @@ impl Rng {
     /// An independent generator for the sub-stream `stream` of `seed` (e.g. one per image
     /// of a dataset, or one per image row), so results do not depend on evaluation order.
     pub fn derive(seed: u64, stream: u64) -> Rng {
-        Rng::new(mix64(seed ^ mix64(stream.wrapping_add(0x9e37_79b9_7f4a_7c15))))
+        Rng::new(mix64(
+            seed ^ mix64(stream.wrapping_add(0x9e37_79b9_7f4a_7c15)),
+        ))
     }
 
     /// The next 64 random bits.
@@ -38,7 +40,7 @@ impl Rng {
     /// Uniform integer in `[0, n)`; `n` must be positive.
     pub fn below(&mut self, n: usize) -> usize {
         assert!(n > 0, "Rng::below needs a positive bound");
-        ((self.next_u64() >> 32) * n as u64 >> 32) as usize
+        (((self.next_u64() >> 32) * n as u64) >> 32) as usize
     }
 
     /// True with probability `p`.

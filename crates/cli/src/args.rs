@@ -1,0 +1,216 @@
+//! Command-line syntax (clap derive). Flag names are interfaces users' scripts rely on.
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+
+/// Reads analog pointer gauges from an inspection robot's PTZ camera, and simulates them.
+#[derive(Debug, Parser)]
+#[command(name = "gaugebot", version, about)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// List the built-in gauge types.
+    Gauges(GaugesArgs),
+    /// Render a gauge face or a whole camera view.
+    Render(RenderArgs),
+    /// Write a simulated dataset (images and labels.jsonl).
+    Dataset(DatasetArgs),
+}
+
+/// `gaugebot gauges`.
+#[derive(Debug, Args)]
+pub struct GaugesArgs {
+    /// One JSON object per line instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Also write each built-in type's TOML spec into this folder, to copy and edit.
+    #[arg(long, value_name = "DIR")]
+    pub export: Option<PathBuf>,
+}
+
+/// Choice of gauge type: a built-in name or a spec file.
+#[derive(Debug, Args, Clone)]
+#[group(multiple = false)]
+pub struct GaugeSource {
+    /// Built-in gauge type (see `gaugebot gauges`).
+    #[arg(long, value_name = "NAME")]
+    pub gauge: Option<String>,
+    /// Gauge spec TOML file.
+    #[arg(long, value_name = "FILE")]
+    pub spec: Option<PathBuf>,
+}
+
+/// `gaugebot render`.
+#[derive(Debug, Args)]
+pub struct RenderArgs {
+    /// What to render.
+    #[command(subcommand)]
+    pub what: RenderWhat,
+}
+
+/// `gaugebot render face|scene`.
+#[derive(Debug, Subcommand)]
+pub enum RenderWhat {
+    /// An anti-aliased front view of a gauge, or one of the reader's templates.
+    Face(FaceArgs),
+    /// A camera view of a simulated scene, with ground truth.
+    Scene(SceneArgs),
+}
+
+/// Which front-view template to draw.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum TemplateArg {
+    /// The colour template: the front view without the pointer.
+    Color,
+    /// Black scale lines on white.
+    ScaleLines,
+}
+
+/// `gaugebot render face`.
+#[derive(Debug, Args)]
+pub struct FaceArgs {
+    /// Gauge type.
+    #[command(flatten)]
+    pub source: GaugeSource,
+    /// Value the pointer shows (not needed with --template).
+    #[arg(long, allow_negative_numbers = true)]
+    pub value: Option<f64>,
+    /// Output PNG.
+    #[arg(long, value_name = "F.png")]
+    pub out: PathBuf,
+    /// Side of the square image, pixels.
+    #[arg(long, default_value_t = 512)]
+    pub size: u32,
+    /// Draw a reader template instead of the face.
+    #[arg(long)]
+    pub template: Option<TemplateArg>,
+}
+
+/// Lighting scenes of the seed paper.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum LightingArg {
+    /// Indoor, ceiling lamps.
+    Indoor,
+    /// Outdoor 9:00.
+    Morning,
+    /// Outdoor 12:00.
+    Noon,
+    /// Outdoor 16:00.
+    Afternoon,
+}
+
+/// Occlusion levels.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum OcclusionArg {
+    /// Nothing in front of the dial.
+    None,
+    /// 5-25 % of the dial hidden.
+    Slight,
+    /// 40-80 % hidden.
+    Serious,
+}
+
+/// Camera views.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum ViewArg {
+    /// Wide view as aimed from the map (detection).
+    Wide,
+    /// Zoomed view after camera alignment (reading).
+    Zoomed,
+}
+
+/// `gaugebot render scene`.
+#[derive(Debug, Args)]
+pub struct SceneArgs {
+    /// Seed: the same seed gives the same image.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Gauge type (default: a random design).
+    #[command(flatten)]
+    pub source: GaugeSource,
+    /// Value the gauge shows (default: drawn from the seed).
+    #[arg(long, allow_negative_numbers = true)]
+    pub value: Option<f64>,
+    /// Pan of the head, degrees, positive right (with --tilt-deg and --zoom).
+    #[arg(long, allow_negative_numbers = true, requires_all = ["tilt_deg", "zoom"])]
+    pub pan_deg: Option<f64>,
+    /// Tilt of the head, degrees, positive up.
+    #[arg(long, allow_negative_numbers = true, requires_all = ["pan_deg", "zoom"])]
+    pub tilt_deg: Option<f64>,
+    /// Optical zoom factor, 1..20.
+    #[arg(long, requires_all = ["pan_deg", "tilt_deg"])]
+    pub zoom: Option<f64>,
+    /// Camera view when no explicit pose is given.
+    #[arg(long, value_enum, default_value_t = ViewArg::Wide, conflicts_with = "pan_deg")]
+    pub view: ViewArg,
+    /// Lighting scene (default: drawn from the seed).
+    #[arg(long, value_enum)]
+    pub lighting: Option<LightingArg>,
+    /// Occlusion of the gauge.
+    #[arg(long, value_enum, default_value_t = OcclusionArg::None)]
+    pub occlusion: OcclusionArg,
+    /// Distance from the robot to the gauge, metres (1-5; default from the seed).
+    #[arg(long)]
+    pub distance_m: Option<f64>,
+    /// Height of the gauge above the floor, metres (default 1.1-1.5 from the seed).
+    #[arg(long)]
+    pub height_m: Option<f64>,
+    /// Image width, pixels.
+    #[arg(long, default_value_t = 768)]
+    pub width: u32,
+    /// Image height, pixels.
+    #[arg(long, default_value_t = 432)]
+    pub height: u32,
+    /// Output image (PNG or JPEG by extension).
+    #[arg(long, value_name = "F.png")]
+    pub out: PathBuf,
+    /// Ground-truth JSON output.
+    #[arg(long, value_name = "F.json")]
+    pub truth: Option<PathBuf>,
+}
+
+/// Dataset tasks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum TaskArg {
+    /// Wide views for detection, with negatives and occlusion.
+    Detect,
+    /// Zoomed views for reading.
+    Read,
+}
+
+/// `gaugebot dataset`.
+#[derive(Debug, Args)]
+pub struct DatasetArgs {
+    /// Detection or reading.
+    #[arg(long, value_enum)]
+    pub task: TaskArg,
+    /// Number of images.
+    #[arg(long)]
+    pub count: usize,
+    /// Seed of the whole set; image i uses a sub-seed of it.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Output folder (created; existing labels.jsonl is refused unless --overwrite).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Gauge type for every image (default: detect uses random designs, read uses the
+    /// built-in types that have templates).
+    #[command(flatten)]
+    pub source: GaugeSource,
+    /// Design families to draw random gauges from (detect), comma-separated.
+    #[arg(long, value_delimiter = ',')]
+    pub families: Vec<String>,
+    /// Replace an existing dataset in --out.
+    #[arg(long)]
+    pub overwrite: bool,
+    /// Hide the progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}

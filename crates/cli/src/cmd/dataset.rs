@@ -1,0 +1,64 @@
+//! `gaugebot dataset`: simulated image folders with labels.
+
+use gaugebot_gauge::spec::Template;
+use gaugebot_sim::dataset::{DatasetConfig, Task, write_dataset};
+use gaugebot_sim::{DesignFamily, RenderOptions};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::args::{DatasetArgs, TaskArg};
+
+/// Writes the dataset with a progress bar.
+pub fn run(args: &DatasetArgs) -> anyhow::Result<()> {
+    let gauge = super::load_gauge(&args.source)?;
+    let families = args
+        .families
+        .iter()
+        .map(|name| {
+            DesignFamily::from_name(name).ok_or_else(|| {
+                let known: Vec<&str> = DesignFamily::ALL.iter().map(|f| f.name()).collect();
+                anyhow::anyhow!(
+                    "unknown design family {name:?}; known: {}",
+                    known.join(", ")
+                )
+            })
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    if args.count == 0 {
+        anyhow::bail!("--count must be at least 1");
+    }
+    let config = DatasetConfig {
+        task: match args.task {
+            TaskArg::Detect => Task::Detect,
+            TaskArg::Read => Task::Read,
+        },
+        count: args.count,
+        seed: args.seed,
+        gauge,
+        read_types: gaugebot_gauge::builtins()
+            .into_iter()
+            .filter(|s| matches!(s.template, Template::Drawn))
+            .collect(),
+        families,
+        render: RenderOptions::default(),
+    };
+    let bar = if args.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(args.count as u64)
+    };
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{bar:40} {pos}/{len} images, {elapsed} elapsed, about {eta} left",
+        )
+        .expect("the progress template is valid"),
+    );
+    let written = write_dataset(&config, &args.out, args.overwrite, &|done| {
+        bar.set_position(done as u64)
+    })?;
+    bar.finish_and_clear();
+    eprintln!(
+        "wrote {written} images and labels.jsonl to {}",
+        args.out.display()
+    );
+    Ok(())
+}

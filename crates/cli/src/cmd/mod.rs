@@ -1,0 +1,50 @@
+//! One module per subcommand.
+
+pub mod dataset;
+pub mod gauges;
+pub mod render;
+
+use std::path::Path;
+
+use anyhow::Context;
+use gaugebot_gauge::GaugeSpec;
+
+use crate::args::GaugeSource;
+
+/// The spec named by `--gauge NAME` or `--spec FILE`; `None` if neither was given.
+pub fn load_gauge(source: &GaugeSource) -> anyhow::Result<Option<GaugeSpec>> {
+    if let Some(name) = &source.gauge {
+        return Ok(Some(gaugebot_gauge::builtin(name)?));
+    }
+    if let Some(path) = &source.spec {
+        return Ok(Some(GaugeSpec::from_file(path)?));
+    }
+    Ok(None)
+}
+
+/// Like [`load_gauge`] but one of the two flags is required.
+pub fn require_gauge(source: &GaugeSource) -> anyhow::Result<GaugeSpec> {
+    load_gauge(source)?.ok_or_else(|| {
+        anyhow::anyhow!(
+            "give --gauge NAME or --spec FILE (built-in types: {})",
+            gaugebot_gauge::builtin_names().join(", ")
+        )
+    })
+}
+
+/// Saves an image, naming the file in any error.
+pub fn save_image<P, C>(image: &image::ImageBuffer<P, C>, path: &Path) -> anyhow::Result<()>
+where
+    P: image::PixelWithColorType,
+    [P::Subpixel]: image::EncodableLayout,
+    C: std::ops::Deref<Target = [P::Subpixel]>,
+{
+    image
+        .save(path)
+        .with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// Writes text to a file, naming the file in any error.
+pub fn write_text(path: &Path, text: &str) -> anyhow::Result<()> {
+    std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))
+}

@@ -1,0 +1,325 @@
+//! Random gauge designs far beyond the built-in types, so that a detector trained on
+//! simulated frames finds gauges it has never seen: face and tick styles, fonts, bezels,
+//! square housings, pointer shapes, colour bands, scales and sizes.
+//!
+//! Designs come in families; some can be held out of training to measure generalisation.
+
+use gaugebot_gauge::GaugeSpec;
+use gaugebot_gauge::spec::{
+    Color, ColorBand, Face, FontFamily, Housing, HousingShape, Label, Pointer, PointerShape, Scale,
+    Template, TickStyle,
+};
+use serde::{Deserialize, Serialize};
+
+use crate::rng::Rng;
+
+/// A family of gauge designs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DesignFamily {
+    /// Panel ammeters and voltmeters: white face, black ticks, 90-270 deg sweeps.
+    PanelMeter,
+    /// Square-housed panel meters with a round window.
+    SquareMeter,
+    /// Process pressure gauges: white face, red or green bands, chrome or black bezel.
+    Pressure,
+    /// Dark-faced gauges with light ticks and numerals.
+    DarkFace,
+    /// Bimetal thermometers: large numerals, unit in degrees, tapered pointer.
+    Thermometer,
+    /// Aged or coloured faces (cream, yellow, light blue) with serif fonts.
+    Vintage,
+}
+
+impl DesignFamily {
+    /// Every family.
+    pub const ALL: [DesignFamily; 6] = [
+        DesignFamily::PanelMeter,
+        DesignFamily::SquareMeter,
+        DesignFamily::Pressure,
+        DesignFamily::DarkFace,
+        DesignFamily::Thermometer,
+        DesignFamily::Vintage,
+    ];
+
+    /// Kebab-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            DesignFamily::PanelMeter => "panel-meter",
+            DesignFamily::SquareMeter => "square-meter",
+            DesignFamily::Pressure => "pressure",
+            DesignFamily::DarkFace => "dark-face",
+            DesignFamily::Thermometer => "thermometer",
+            DesignFamily::Vintage => "vintage",
+        }
+    }
+
+    /// Parses a name given by [`DesignFamily::name`].
+    pub fn from_name(name: &str) -> Option<DesignFamily> {
+        DesignFamily::ALL.into_iter().find(|f| f.name() == name)
+    }
+}
+
+fn gray(rng: &mut Rng, lo: f64, hi: f64) -> Color {
+    let v = (rng.range(lo, hi) * 255.0) as u8;
+    Color([v, v, v])
+}
+
+fn jitter_color(rng: &mut Rng, c: [u8; 3], amount: f64) -> Color {
+    Color(c.map(|v| (v as f64 + rng.range(-amount, amount)).clamp(0.0, 255.0) as u8))
+}
+
+/// Scale ranges real gauges print: (max, minor division, major division, unit).
+const RANGES: [(f64, f64, f64, &str); 12] = [
+    (1.0, 0.02, 0.1, "mA"),
+    (5.0, 0.1, 1.0, "A"),
+    (10.0, 0.2, 1.0, "mA"),
+    (16.0, 0.5, 2.0, "bar"),
+    (25.0, 0.5, 5.0, "bar"),
+    (60.0, 1.0, 10.0, "psi"),
+    (100.0, 2.0, 10.0, "kPa"),
+    (150.0, 5.0, 25.0, "V"),
+    (250.0, 5.0, 50.0, "V"),
+    (300.0, 10.0, 50.0, "psi"),
+    (1.6, 0.05, 0.2, "MPa"),
+    (4.0, 0.1, 0.5, "MPa"),
+];
+
+/// A random gauge design of `family`; `name` becomes the spec's name.
+pub fn random_design(family: DesignFamily, rng: &mut Rng, name: &str) -> GaugeSpec {
+    let (max, minor, major, unit) = *rng.pick(&RANGES);
+    let (max, minor, major, unit) = if family == DesignFamily::Thermometer {
+        let (m, mi, ma) = *rng.pick(&[(120.0, 2.0, 20.0), (50.0, 1.0, 10.0), (200.0, 5.0, 50.0)]);
+        (m, mi, ma, "\u{b0}C")
+    } else {
+        (max, minor, major, unit)
+    };
+    let sweep = match family {
+        DesignFamily::PanelMeter => *rng.pick(&[90.0, 100.0, 240.0, 270.0]),
+        DesignFamily::SquareMeter => *rng.pick(&[90.0, 100.0, 240.0]),
+        _ => *rng.pick(&[240.0, 270.0, 270.0, 300.0]),
+    };
+    let start = -sweep / 2.0 + rng.range(-5.0, 5.0);
+    let dial_diameter_mm = match family {
+        DesignFamily::Thermometer => rng.range(80.0, 150.0),
+        DesignFamily::SquareMeter => rng.range(60.0, 110.0),
+        _ => rng.range(50.0, 160.0),
+    };
+    let r = dial_diameter_mm / 2.0;
+    let dark = family == DesignFamily::DarkFace;
+    let face_color = match family {
+        DesignFamily::DarkFace => gray(rng, 0.05, 0.2),
+        DesignFamily::Vintage => *rng.pick(&[
+            Color([236, 226, 196]),
+            Color([240, 230, 170]),
+            Color([205, 222, 235]),
+            Color([228, 214, 190]),
+        ]),
+        _ => jitter_color(rng, [246, 246, 242], 8.0),
+    };
+    let ink = if dark {
+        gray(rng, 0.85, 1.0)
+    } else {
+        gray(rng, 0.0, 0.15)
+    };
+    let tick_color = if family == DesignFamily::Pressure && rng.chance(0.3) {
+        Color([190, 30, 30])
+    } else {
+        ink
+    };
+    let mut bands = Vec::new();
+    if matches!(family, DesignFamily::Pressure | DesignFamily::Thermometer) && rng.chance(0.6) {
+        let from = (max * rng.range(0.7, 0.85) / minor).round() * minor;
+        bands.push(ColorBand {
+            from,
+            to: max,
+            color: Color([200, 30, 30]),
+        });
+        if rng.chance(0.4) {
+            bands.push(ColorBand {
+                from: 0.0,
+                to: (from * 0.8 / minor).round() * minor,
+                color: Color([40, 160, 60]),
+            });
+        }
+    }
+    let font = *rng.pick(&match family {
+        DesignFamily::Vintage => [FontFamily::Serif, FontFamily::Serif, FontFamily::Sans],
+        DesignFamily::Thermometer => [
+            FontFamily::SansBold,
+            FontFamily::Sans,
+            FontFamily::Condensed,
+        ],
+        _ => [
+            FontFamily::Sans,
+            FontFamily::SansBold,
+            FontFamily::Condensed,
+        ],
+    });
+    let tick_style = *rng.pick(&[
+        TickStyle::Lines,
+        TickStyle::Lines,
+        TickStyle::Lines,
+        TickStyle::Dots,
+        TickStyle::Wedges,
+    ]);
+    let shape = match family {
+        DesignFamily::Thermometer => PointerShape::Tapered,
+        DesignFamily::PanelMeter | DesignFamily::SquareMeter => *rng.pick(&[
+            PointerShape::Needle,
+            PointerShape::Needle,
+            PointerShape::Arrow,
+            PointerShape::Bar,
+        ]),
+        _ => *rng.pick(&[
+            PointerShape::Tapered,
+            PointerShape::Needle,
+            PointerShape::Bar,
+            PointerShape::Arrow,
+        ]),
+    };
+    let pointer_color = if dark {
+        *rng.pick(&[
+            Color([240, 240, 240]),
+            Color([250, 200, 40]),
+            Color([230, 60, 40]),
+        ])
+    } else {
+        *rng.pick(&[
+            Color([15, 15, 15]),
+            Color([15, 15, 15]),
+            Color([200, 25, 25]),
+            Color([30, 30, 90]),
+        ])
+    };
+    let length_mm = r * rng.range(0.78, 0.93);
+    let width_mm = match shape {
+        PointerShape::Needle | PointerShape::Arrow => r * rng.range(0.012, 0.03),
+        PointerShape::Tapered => r * rng.range(0.05, 0.1),
+        PointerShape::Bar => r * rng.range(0.04, 0.07),
+    };
+    let mut labels = vec![Label {
+        text: unit.to_string(),
+        x_mm: 0.0,
+        y_mm: r * rng.range(0.25, 0.45) * if sweep > 180.0 { 1.0 } else { -1.0 },
+        size_mm: r * rng.range(0.08, 0.14),
+    }];
+    if rng.chance(0.5) {
+        labels.push(Label {
+            text: rng
+                .pick(&["CL 1.5", "CLASS 1.6", "EN 837-1", "DC", "AC", "1.0", "IP65"])
+                .to_string(),
+            x_mm: r * rng.range(-0.3, 0.3),
+            y_mm: r * rng.range(0.5, 0.6),
+            size_mm: r * rng.range(0.05, 0.08),
+        });
+    }
+    let numeral_step = if (max / major) > 12.0 {
+        major * 2.0
+    } else {
+        major
+    };
+    let n_numerals = (max / numeral_step).round() as usize;
+    let numerals = (0..=n_numerals).map(|i| i as f64 * numeral_step).collect();
+    let housing_shape = if family == DesignFamily::SquareMeter {
+        HousingShape::Square
+    } else {
+        HousingShape::Round
+    };
+    let housing_color = *rng.pick(&[
+        Color([30, 30, 32]),
+        Color([200, 200, 205]),
+        Color([170, 170, 175]),
+        Color([60, 60, 65]),
+        Color([120, 20, 20]),
+        Color([235, 235, 230]),
+    ]);
+    GaugeSpec {
+        name: name.to_string(),
+        unit: unit.to_string(),
+        description: format!("random {} design", family.name()),
+        dial_diameter_mm,
+        scale: Scale {
+            min: 0.0,
+            max,
+            min_angle_deg: Some(start),
+            max_angle_deg: Some(start + sweep),
+            points: Vec::new(),
+            minor_division: minor,
+            major_division: major,
+            numerals,
+            numeral_decimals: None,
+            wraps: false,
+        },
+        pointer: Pointer {
+            shape,
+            color: pointer_color,
+            length_mm,
+            width_mm,
+            tail_mm: if rng.chance(0.6) {
+                r * rng.range(0.1, 0.3)
+            } else {
+                0.0
+            },
+            tail_width_mm: width_mm * rng.range(1.0, 2.5),
+            hub_diameter_mm: r * rng.range(0.08, 0.18),
+            hub_color: if rng.chance(0.3) {
+                Some(gray(rng, 0.1, 0.7))
+            } else {
+                None
+            },
+            lift_mm: r * rng.range(0.03, 0.08),
+        },
+        face: Face {
+            color: face_color,
+            tick_color,
+            text_color: ink,
+            scale_radius: rng.range(0.82, 0.94),
+            major_tick_mm: r * rng.range(0.1, 0.16),
+            minor_tick_mm: r * rng.range(0.05, 0.09),
+            major_tick_width_mm: r * rng.range(0.012, 0.025),
+            minor_tick_width_mm: r * rng.range(0.006, 0.012),
+            tick_style,
+            arc: rng.chance(0.6),
+            numeral_radius: rng.range(0.58, 0.7),
+            numeral_mm: r * rng.range(0.09, 0.15),
+            font,
+            bands,
+            labels,
+        },
+        housing: Housing {
+            shape: housing_shape,
+            color: housing_color,
+            bezel_width_mm: r * rng.range(0.06, 0.22),
+            depth_mm: r * rng.range(0.12, 0.3),
+        },
+        template: Template::Drawn,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn random_designs_are_valid_specs() {
+        let mut rng = Rng::new(5);
+        for i in 0..300 {
+            let family = DesignFamily::ALL[i % DesignFamily::ALL.len()];
+            let spec = random_design(family, &mut rng, "random");
+            if let Err(e) = spec.validate() {
+                panic!(
+                    "{family:?} design {i} invalid: {e}\n{}",
+                    spec.to_toml_string()
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn families_round_trip_by_name() {
+        for f in DesignFamily::ALL {
+            assert_eq!(DesignFamily::from_name(f.name()), Some(f));
+        }
+    }
+}

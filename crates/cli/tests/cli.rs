@@ -1,5 +1,7 @@
 //! End-to-end tests that drive the `gaugebot` binary as a user would.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly on bad fixtures
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -32,7 +34,11 @@ fn s(p: &Path) -> &str {
 
 /// Fails loudly if the process panicked instead of reporting an error.
 fn assert_clean_failure(o: &Output) {
-    assert!(!o.status.success(), "expected failure, stdout: {}", stdout(o));
+    assert!(
+        !o.status.success(),
+        "expected failure, stdout: {}",
+        stdout(o)
+    );
     assert_eq!(o.status.code(), Some(1), "stderr: {}", stderr(o));
     assert!(!stderr(o).contains("panicked"), "panicked: {}", stderr(o));
     assert!(stderr(o).starts_with("error: "), "stderr: {}", stderr(o));
@@ -42,11 +48,20 @@ fn assert_clean_failure(o: &Output) {
 fn gauges_lists_every_builtin_in_table_and_json() {
     let o = gaugebot(&["gauges"]);
     assert!(o.status.success());
-    for name in ["paper-type1", "paper-type2", "paper-type3", "water-meter-dial", "psi-200"] {
+    for name in [
+        "paper-type1",
+        "paper-type2",
+        "paper-type3",
+        "water-meter-dial",
+        "psi-200",
+    ] {
         assert!(stdout(&o).contains(name), "{}", stdout(&o));
     }
     let o = gaugebot(&["gauges", "--json"]);
-    let lines: Vec<serde_json::Value> = stdout(&o).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let lines: Vec<serde_json::Value> = stdout(&o)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
     assert_eq!(lines.len(), 5);
     let t1 = lines.iter().find(|v| v["name"] == "paper-type1").unwrap();
     assert_eq!(t1["unit"], "mA");
@@ -60,7 +75,18 @@ fn exported_specs_load_back_with_spec() {
     assert!(gaugebot(&["gauges", "--export", s(&dir)]).status.success());
     let spec = dir.join("psi-200.toml");
     let out = dir.join("face.png");
-    let o = gaugebot(&["render", "face", "--spec", s(&spec), "--value", "30", "--out", s(&out), "--size", "128"]);
+    let o = gaugebot(&[
+        "render",
+        "face",
+        "--spec",
+        s(&spec),
+        "--value",
+        "30",
+        "--out",
+        s(&out),
+        "--size",
+        "128",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(image::open(&out).unwrap().width(), 128);
 }
@@ -68,22 +94,65 @@ fn exported_specs_load_back_with_spec() {
 #[test]
 fn unknown_gauge_lists_the_known_ones() {
     let dir = scratch("unknown");
-    let o = gaugebot(&["render", "face", "--gauge", "nope", "--value", "1", "--out", s(&dir.join("x.png"))]);
+    let o = gaugebot(&[
+        "render",
+        "face",
+        "--gauge",
+        "nope",
+        "--value",
+        "1",
+        "--out",
+        s(&dir.join("x.png")),
+    ]);
     assert_clean_failure(&o);
-    assert!(stderr(&o).contains("paper-type1") && stderr(&o).contains("psi-200"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("paper-type1") && stderr(&o).contains("psi-200"),
+        "{}",
+        stderr(&o)
+    );
 }
 
 #[test]
 fn bad_spec_file_names_the_field() {
     let dir = scratch("badspec");
-    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../gauge/specs/paper-type2.toml")).unwrap();
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../gauge/specs/paper-type2.toml"
+    ))
+    .unwrap();
     let spec = dir.join("bad.toml");
     std::fs::write(&spec, text.replace("max = 5.0", "max = -5.0")).unwrap();
-    let o = gaugebot(&["render", "face", "--spec", s(&spec), "--value", "1", "--out", s(&dir.join("x.png"))]);
+    let o = gaugebot(&[
+        "render",
+        "face",
+        "--spec",
+        s(&spec),
+        "--value",
+        "1",
+        "--out",
+        s(&dir.join("x.png")),
+    ]);
     assert_clean_failure(&o);
-    assert!(stderr(&o).contains("scale.max must exceed scale.min"), "{}", stderr(&o));
-    std::fs::write(&spec, text.replace("[pointer]", "[pointer]\nwidht_mm = 2.0")).unwrap();
-    let o = gaugebot(&["render", "face", "--spec", s(&spec), "--value", "1", "--out", s(&dir.join("x.png"))]);
+    assert!(
+        stderr(&o).contains("scale.max must exceed scale.min"),
+        "{}",
+        stderr(&o)
+    );
+    std::fs::write(
+        &spec,
+        text.replace("[pointer]", "[pointer]\nwidht_mm = 2.0"),
+    )
+    .unwrap();
+    let o = gaugebot(&[
+        "render",
+        "face",
+        "--spec",
+        s(&spec),
+        "--value",
+        "1",
+        "--out",
+        s(&dir.join("x.png")),
+    ]);
     assert_clean_failure(&o);
     assert!(stderr(&o).contains("widht_mm"), "{}", stderr(&o));
 }
@@ -91,19 +160,61 @@ fn bad_spec_file_names_the_field() {
 #[test]
 fn value_outside_the_scale_is_an_error() {
     let dir = scratch("range");
-    let o = gaugebot(&["render", "face", "--gauge", "paper-type1", "--value", "1.5", "--out", s(&dir.join("x.png"))]);
+    let o = gaugebot(&[
+        "render",
+        "face",
+        "--gauge",
+        "paper-type1",
+        "--value",
+        "1.5",
+        "--out",
+        s(&dir.join("x.png")),
+    ]);
     assert_clean_failure(&o);
     assert!(stderr(&o).contains("outside the scale"), "{}", stderr(&o));
-    let o = gaugebot(&["render", "scene", "--gauge", "paper-type1", "--value", "-0.1", "--out", s(&dir.join("y.png"))]);
+    let o = gaugebot(&[
+        "render",
+        "scene",
+        "--gauge",
+        "paper-type1",
+        "--value",
+        "-0.1",
+        "--out",
+        s(&dir.join("y.png")),
+    ]);
     assert_clean_failure(&o);
 }
 
 #[test]
 fn unwritable_output_is_an_error_not_a_panic() {
-    let o = gaugebot(&["render", "face", "--gauge", "paper-type1", "--value", "0.5", "--out", "/nonexistent-dir/x.png"]);
+    let o = gaugebot(&[
+        "render",
+        "face",
+        "--gauge",
+        "paper-type1",
+        "--value",
+        "0.5",
+        "--out",
+        "/nonexistent-dir/x.png",
+    ]);
     assert_clean_failure(&o);
-    assert!(stderr(&o).contains("/nonexistent-dir/x.png"), "{}", stderr(&o));
-    let o = gaugebot(&["render", "scene", "--seed", "1", "--width", "64", "--height", "36", "--out", "/nonexistent-dir/x.png"]);
+    assert!(
+        stderr(&o).contains("/nonexistent-dir/x.png"),
+        "{}",
+        stderr(&o)
+    );
+    let o = gaugebot(&[
+        "render",
+        "scene",
+        "--seed",
+        "1",
+        "--width",
+        "64",
+        "--height",
+        "36",
+        "--out",
+        "/nonexistent-dir/x.png",
+    ]);
     assert_clean_failure(&o);
 }
 
@@ -113,12 +224,34 @@ fn face_renders_are_byte_identical_and_templates_differ() {
     let a = dir.join("a.png");
     let b = dir.join("b.png");
     for p in [&a, &b] {
-        let o = gaugebot(&["render", "face", "--gauge", "paper-type3", "--value", "4.2", "--out", s(p), "--size", "256"]);
+        let o = gaugebot(&[
+            "render",
+            "face",
+            "--gauge",
+            "paper-type3",
+            "--value",
+            "4.2",
+            "--out",
+            s(p),
+            "--size",
+            "256",
+        ]);
         assert!(o.status.success(), "{}", stderr(&o));
     }
     assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
     let lines = dir.join("lines.png");
-    let o = gaugebot(&["render", "face", "--gauge", "paper-type3", "--template", "scale-lines", "--out", s(&lines), "--size", "256"]);
+    let o = gaugebot(&[
+        "render",
+        "face",
+        "--gauge",
+        "paper-type3",
+        "--template",
+        "scale-lines",
+        "--out",
+        s(&lines),
+        "--size",
+        "256",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert_ne!(std::fs::read(&a).unwrap(), std::fs::read(&lines).unwrap());
 }
@@ -129,17 +262,39 @@ fn render_scene_writes_image_and_truth() {
     let out = dir.join("s.png");
     let truth = dir.join("s.json");
     let o = gaugebot(&[
-        "render", "scene", "--seed", "11", "--gauge", "paper-type2", "--value", "2.5", "--view", "zoomed", "--width", "192",
-        "--height", "108", "--out", s(&out), "--truth", s(&truth),
+        "render",
+        "scene",
+        "--seed",
+        "11",
+        "--gauge",
+        "paper-type2",
+        "--value",
+        "2.5",
+        "--view",
+        "zoomed",
+        "--width",
+        "192",
+        "--height",
+        "108",
+        "--out",
+        s(&out),
+        "--truth",
+        s(&truth),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let img = image::open(&out).unwrap();
     assert_eq!((img.width(), img.height()), (192, 108));
-    let t: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&truth).unwrap()).unwrap();
+    let t: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&truth).unwrap()).unwrap();
     let g = &t["gauges"][0];
     assert_eq!(g["gauge_type"], "paper-type2");
     assert_eq!(g["value"], 2.5);
-    for key in ["bbox_px", "center_px", "visible_fraction", "image_from_face"] {
+    for key in [
+        "bbox_px",
+        "center_px",
+        "visible_fraction",
+        "image_from_face",
+    ] {
         assert!(!g[key].is_null(), "missing {key}");
     }
     assert!(!t["camera"]["pan_deg"].is_null());
@@ -150,11 +305,28 @@ fn explicit_pose_is_used() {
     let dir = scratch("pose");
     let truth = dir.join("t.json");
     let o = gaugebot(&[
-        "render", "scene", "--seed", "2", "--pan-deg", "3.5", "--tilt-deg", "-2", "--zoom", "4", "--width", "96", "--height",
-        "54", "--out", s(&dir.join("p.png")), "--truth", s(&truth),
+        "render",
+        "scene",
+        "--seed",
+        "2",
+        "--pan-deg",
+        "3.5",
+        "--tilt-deg",
+        "-2",
+        "--zoom",
+        "4",
+        "--width",
+        "96",
+        "--height",
+        "54",
+        "--out",
+        s(&dir.join("p.png")),
+        "--truth",
+        s(&truth),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let t: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&truth).unwrap()).unwrap();
+    let t: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&truth).unwrap()).unwrap();
     assert!((t["camera"]["pan_deg"].as_f64().unwrap() - 3.5).abs() < 1e-9);
     assert!((t["camera"]["tilt_deg"].as_f64().unwrap() + 2.0).abs() < 1e-9);
     assert_eq!(t["camera"]["zoom"], 4.0);
@@ -163,22 +335,52 @@ fn explicit_pose_is_used() {
 #[test]
 fn dataset_writes_images_and_labels() {
     let dir = scratch("dataset").join("set");
-    let o = gaugebot(&["dataset", "--task", "read", "--count", "3", "--seed", "5", "--out", s(&dir), "--quiet"]);
+    let o = gaugebot(&[
+        "dataset",
+        "--task",
+        "read",
+        "--count",
+        "3",
+        "--seed",
+        "5",
+        "--out",
+        s(&dir),
+        "--quiet",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let labels = std::fs::read_to_string(dir.join("labels.jsonl")).unwrap();
-    let lines: Vec<serde_json::Value> = labels.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let lines: Vec<serde_json::Value> = labels
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
     assert_eq!(lines.len(), 3);
     for line in &lines {
         let file = line["file"].as_str().unwrap();
         let img = image::open(dir.join(file)).unwrap();
         assert_eq!((img.width(), img.height()), (768, 432));
         let g = &line["gauges"][0];
-        for key in ["gauge_type", "bbox_px", "center_px", "value", "visible_fraction", "image_from_face"] {
+        for key in [
+            "gauge_type",
+            "bbox_px",
+            "center_px",
+            "value",
+            "visible_fraction",
+            "image_from_face",
+        ] {
             assert!(!g[key].is_null(), "missing {key} in {line}");
         }
     }
     // A second run into the same folder is refused rather than mixing two datasets.
-    let o = gaugebot(&["dataset", "--task", "read", "--count", "1", "--out", s(&dir), "--quiet"]);
+    let o = gaugebot(&[
+        "dataset",
+        "--task",
+        "read",
+        "--count",
+        "1",
+        "--out",
+        s(&dir),
+        "--quiet",
+    ]);
     assert_clean_failure(&o);
     assert!(stderr(&o).contains("--overwrite"), "{}", stderr(&o));
 }

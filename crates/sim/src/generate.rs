@@ -133,7 +133,20 @@ pub fn generate(seed: u64, request: &SceneRequest) -> Generated {
         .lighting
         .unwrap_or_else(|| *rng.pick(&LightingScene::ALL));
     let lighting = Lighting::random(lighting_scene, &mut rng);
-    let distance = request.distance_m.unwrap_or_else(|| rng.range(1.0, 5.0));
+    let mut distance = request.distance_m.unwrap_or_else(|| rng.range(1.0, 5.0));
+    if request.distance_m.is_none() && request.view == View::Zoomed {
+        // A small dial (a water meter's sub-dial) can only fill the frame from close by:
+        // park where the longest focal length still makes it fill most of the frame.
+        if let GaugeChoice::Spec(spec) = &request.gauge {
+            let lens = ZoomLens::default();
+            let f_max_px = lens
+                .camera(lens.max_zoom(), request.size_px[0], request.size_px[1])
+                .focal_length_px;
+            let reach_m =
+                f_max_px * spec.housing_extent_mm() * 1e-3 / (0.8 * request.size_px[1] as f64);
+            distance = distance.min(reach_m.max(0.15));
+        }
+    }
     let height = request
         .gauge_height_m
         .unwrap_or_else(|| rng.range(1.1, 1.5));

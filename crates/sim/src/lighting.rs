@@ -78,14 +78,15 @@ impl Lighting {
         // Azimuth measured from -Y (straight out of the wall toward the robot), positive
         // toward +X; elevation above the horizon.
         let (azimuth, elevation, temp_k, key, fill, radius, glare) = match scene {
+            // Ceiling lamps: broad sources, much of the light arriving diffusely.
             LightingScene::Indoor => (
-                rng.range(-40.0, 40.0),
-                rng.range(35.0, 70.0),
+                rng.range(-30.0, 30.0),
+                rng.range(25.0, 55.0),
                 rng.range(3800.0, 5200.0),
-                rng.range(0.55, 0.8),
-                rng.range(0.35, 0.5),
-                deg(rng.range(8.0, 18.0)),
-                rng.range(1.5, 4.0),
+                rng.range(0.35, 0.6),
+                rng.range(0.5, 0.7),
+                deg(rng.range(15.0, 30.0)),
+                rng.range(1.0, 2.5),
             ),
             LightingScene::Morning => (
                 rng.range(-75.0, -35.0),

@@ -141,7 +141,7 @@ impl GaugeFrame {
 impl PlacedGauge {
     /// The gauge's local frame.
     pub fn frame(&self) -> GaugeFrame {
-        let yaw = Rotation3::from_axis_angle(&Vector3::z_axis(), -self.yaw_deg.to_radians());
+        let yaw = Rotation3::from_axis_angle(&Vector3::z_axis(), self.yaw_deg.to_radians());
         // Unrotated: u = +X, v = -Z, n = -Y (facing the robot at -Y).
         let (u0, v0, n0) = (Vector3::x(), -Vector3::z(), -Vector3::y());
         // Tilt about the face's horizontal axis: positive turns the normal upward (+Z).

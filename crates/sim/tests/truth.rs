@@ -1,5 +1,7 @@
 //! Ground truth agrees with the geometry the renderer traced.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly on bad fixtures
+
 use gaugebot_geometry::Homography;
 use gaugebot_sim::generate::GaugeChoice;
 use gaugebot_sim::render::PreparedScene;
@@ -26,7 +28,11 @@ fn request(name: &str, view: View, occlusion: Occlusion) -> SceneRequest {
 fn pivot_through_image_from_face_lands_on_center_px() {
     let mut checked = 0;
     for seed in 0..40u64 {
-        for (name, view) in [("paper-type1", View::Zoomed), ("psi-200", View::Wide), ("paper-type3", View::Wide)] {
+        for (name, view) in [
+            ("paper-type1", View::Zoomed),
+            ("psi-200", View::Wide),
+            ("paper-type3", View::Wide),
+        ] {
             let g = generate(seed, &request(name, view, Occlusion::None));
             let prepared = PreparedScene::new(&g.scene, &FAST).unwrap();
             let truth = frame_truth(&g.scene, &prepared, &g.rig, seed);
@@ -62,10 +68,22 @@ fn bbox_holds_the_projected_rim() {
         for k in 0..360 {
             let a = (k as f64).to_radians();
             let p: Point3<f64> = frame.world_from_face_mm(r * a.sin(), -r * a.cos(), 0.0);
-            let q = camera.pixel_from_camera((camera_from_world * p).coords).unwrap();
+            let q = camera
+                .pixel_from_camera((camera_from_world * p).coords)
+                .unwrap();
             let tol = 0.5;
-            assert!(q[0] >= x - tol && q[0] <= x + w + tol, "seed {seed}: rim x {} outside {x}..{}", q[0], x + w);
-            assert!(q[1] >= y - tol && q[1] <= y + h + tol, "seed {seed}: rim y {} outside {y}..{}", q[1], y + h);
+            assert!(
+                q[0] >= x - tol && q[0] <= x + w + tol,
+                "seed {seed}: rim x {} outside {x}..{}",
+                q[0],
+                x + w
+            );
+            assert!(
+                q[1] >= y - tol && q[1] <= y + h + tol,
+                "seed {seed}: rim y {} outside {y}..{}",
+                q[1],
+                y + h
+            );
         }
         checked += 1;
     }
@@ -80,30 +98,48 @@ fn zoomed_views_fill_the_frame_near_its_centre() {
         let truth = frame_truth(&g.scene, &prepared, &g.rig, seed);
         let gt = &truth.gauges[0];
         let h = g.rig.height_px as f64;
-        assert!(gt.bbox_px[3] > 0.4 * h && gt.bbox_px[3] <= h, "seed {seed}: dial {} px tall", gt.bbox_px[3]);
+        assert!(
+            gt.bbox_px[3] > 0.4 * h && gt.bbox_px[3] <= h,
+            "seed {seed}: dial {} px tall",
+            gt.bbox_px[3]
+        );
         let dx = gt.center_px[0] - g.rig.width_px as f64 / 2.0;
         let dy = gt.center_px[1] - h / 2.0;
-        assert!(dx.hypot(dy) < 0.2 * h, "seed {seed}: pivot {dx:.0},{dy:.0} px off centre");
+        assert!(
+            dx.hypot(dy) < 0.2 * h,
+            "seed {seed}: pivot {dx:.0},{dy:.0} px off centre"
+        );
     }
 }
 
 #[test]
 fn occlusion_hides_the_share_asked_for() {
-    for (level, lo, hi) in [(Occlusion::Slight, 0.02, 0.32), (Occlusion::Serious, 0.3, 0.9)] {
+    for (level, lo, hi) in [
+        (Occlusion::Slight, 0.02, 0.32),
+        (Occlusion::Serious, 0.3, 0.9),
+    ] {
         let mut shares = Vec::new();
         for seed in 0..20u64 {
             let g = generate(seed, &request("paper-type1", View::Zoomed, level));
             let prepared = PreparedScene::new(&g.scene, &FAST).unwrap();
             let truth = frame_truth(&g.scene, &prepared, &g.rig, seed);
-            let Some(gt) = truth.gauges.first() else { continue };
+            let Some(gt) = truth.gauges.first() else {
+                continue;
+            };
             shares.push(gt.occluded_fraction);
             assert!(gt.visible_fraction + gt.occluded_fraction <= 1.0 + 1e-9);
         }
         let mean = shares.iter().sum::<f64>() / shares.len() as f64;
-        assert!(mean > lo && mean < hi, "{level:?}: mean hidden share {mean}");
+        assert!(
+            mean > lo && mean < hi,
+            "{level:?}: mean hidden share {mean}"
+        );
         let none = generate(1, &request("paper-type1", View::Zoomed, Occlusion::None));
         let prepared = PreparedScene::new(&none.scene, &FAST).unwrap();
-        assert_eq!(frame_truth(&none.scene, &prepared, &none.rig, 1).gauges[0].occluded_fraction, 0.0);
+        assert_eq!(
+            frame_truth(&none.scene, &prepared, &none.rig, 1).gauges[0].occluded_fraction,
+            0.0
+        );
     }
 }
 
@@ -115,5 +151,9 @@ fn negatives_have_no_gauge() {
     };
     let g = generate(3, &req);
     let prepared = PreparedScene::new(&g.scene, &FAST).unwrap();
-    assert!(frame_truth(&g.scene, &prepared, &g.rig, 3).gauges.is_empty());
+    assert!(
+        frame_truth(&g.scene, &prepared, &g.rig, 3)
+            .gauges
+            .is_empty()
+    );
 }

@@ -46,19 +46,19 @@ pub fn scene(args: &SceneArgs) -> anyhow::Result<()> {
     if !(16..=4096).contains(&args.width) || !(16..=4096).contains(&args.height) {
         anyhow::bail!("--width and --height must lie in 16..4096 pixels");
     }
-    if let Some(z) = args.zoom {
-        if !(1.0..=20.0).contains(&z) {
-            anyhow::bail!("--zoom must lie in 1..20 (got {z})");
-        }
+    if let Some(z) = args.zoom
+        && !(1.0..=20.0).contains(&z)
+    {
+        anyhow::bail!("--zoom must lie in 1..20 (got {z})");
     }
     for (name, v, lo, hi) in [
         ("--distance-m", args.distance_m, 0.5, 20.0),
         ("--height-m", args.height_m, 0.2, 3.0),
     ] {
-        if let Some(v) = v {
-            if !(lo..=hi).contains(&v) {
-                anyhow::bail!("{name} must lie in {lo}..{hi} (got {v})");
-            }
+        if let Some(v) = v
+            && !(lo..=hi).contains(&v)
+        {
+            anyhow::bail!("{name} must lie in {lo}..{hi} (got {v})");
         }
     }
     let view = match (args.pan_deg, args.tilt_deg, args.zoom) {

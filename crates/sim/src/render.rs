@@ -461,20 +461,31 @@ fn gauge_primitives(g: usize, gauge: &PlacedGauge) -> Vec<Primitive> {
             false,
         ));
     }
-    let body_center = at((depth - BODY_DEPTH_MM) / 2.0);
-    let body_half_mm = (depth + BODY_DEPTH_MM) / 2.0;
     if square {
+        // A box behind the dial, and the flange's four sides from the dial to its front.
         parts.push(prim(
             Shape::Cuboid {
-                center: body_center,
-                axes: Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[
-                    f.u, f.v, f.n,
-                ])),
-                half: Vector3::new(r_out, r_out, body_half_mm * M_PER_MM * 0.999),
+                center: at(-(BODY_DEPTH_MM + 0.5) / 2.0),
+                axes: Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[f.u, f.v, f.n])),
+                half: Vector3::new(r_out, r_out, (BODY_DEPTH_MM - 0.5) / 2.0 * M_PER_MM),
             },
             Role::Housing(g),
             true,
         ));
+        let half_depth = depth / 2.0 * M_PER_MM;
+        for (side, along) in [(f.u, f.v), (-f.u, f.v), (f.v, f.u), (-f.v, f.u)] {
+            parts.push(prim(
+                Shape::Rect {
+                    center: at(depth / 2.0) + side * r_out,
+                    u: along,
+                    v: f.n,
+                    half_u: r_out,
+                    half_v: half_depth,
+                },
+                Role::Housing(g),
+                true,
+            ));
+        }
     } else {
         parts.push(prim(
             Shape::Tube {

@@ -466,7 +466,9 @@ fn gauge_primitives(g: usize, gauge: &PlacedGauge) -> Vec<Primitive> {
         parts.push(prim(
             Shape::Cuboid {
                 center: at(-(BODY_DEPTH_MM + 0.5) / 2.0),
-                axes: Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[f.u, f.v, f.n])),
+                axes: Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[
+                    f.u, f.v, f.n,
+                ])),
                 half: Vector3::new(r_out, r_out, (BODY_DEPTH_MM - 0.5) / 2.0 * M_PER_MM),
             },
             Role::Housing(g),

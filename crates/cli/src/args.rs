@@ -22,6 +22,68 @@ pub enum Command {
     Render(RenderArgs),
     /// Write a simulated dataset (images and labels.jsonl).
     Dataset(DatasetArgs),
+    /// Read gauges in zoomed views.
+    Read(ReadArgs),
+    /// Benchmarks that print tables.
+    Bench(BenchArgs),
+}
+
+/// `gaugebot bench`.
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// Which benchmark.
+    #[command(subcommand)]
+    pub what: BenchWhat,
+}
+
+/// Benchmarks.
+#[derive(Debug, Subcommand)]
+pub enum BenchWhat {
+    /// Reading accuracy and speed: simulated paper conditions and the real photos.
+    Read(BenchReadArgs),
+}
+
+/// `gaugebot bench read`.
+#[derive(Debug, Args)]
+pub struct BenchReadArgs {
+    /// JSON instead of tables.
+    #[arg(long)]
+    pub json: bool,
+    /// Simulated images per cell (gauge type x condition).
+    #[arg(long, default_value_t = 100)]
+    pub count: usize,
+    /// Seed of the simulated images.
+    #[arg(long, default_value_t = 2026)]
+    pub seed: u64,
+    /// Only the real photos.
+    #[arg(long, conflicts_with = "sim_only")]
+    pub real_only: bool,
+    /// Only the simulated conditions.
+    #[arg(long)]
+    pub sim_only: bool,
+    /// Folder of the real photos (default: this source tree's testdata/real).
+    #[arg(long, value_name = "DIR")]
+    pub data: Option<PathBuf>,
+    /// Hide progress bars.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// `gaugebot read`.
+#[derive(Debug, Args)]
+pub struct ReadArgs {
+    /// Images of one gauge each (zoomed views).
+    #[arg(required = true, value_name = "IMAGE")]
+    pub images: Vec<PathBuf>,
+    /// Gauge type.
+    #[command(flatten)]
+    pub source: GaugeSource,
+    /// One JSON object per image and line.
+    #[arg(long)]
+    pub json: bool,
+    /// Write each image with the dial, scale region, pointer and reading drawn on it.
+    #[arg(long, value_name = "DIR")]
+    pub annotate: Option<PathBuf>,
 }
 
 /// `gaugebot gauges`.

@@ -28,5 +28,9 @@ fn run(cli: args::Cli) -> anyhow::Result<()> {
             args::RenderWhat::Scene(s) => cmd::render::scene(&s),
         },
         args::Command::Dataset(a) => cmd::dataset::run(&a),
+        args::Command::Read(a) => cmd::read::run(&a),
+        args::Command::Bench(a) => match a.what {
+            args::BenchWhat::Read(b) => cmd::bench::read(&b),
+        },
     }
 }

@@ -384,3 +384,85 @@ fn dataset_writes_images_and_labels() {
     assert_clean_failure(&o);
     assert!(stderr(&o).contains("--overwrite"), "{}", stderr(&o));
 }
+
+#[test]
+fn read_batch_goes_on_past_bad_files() {
+    let dir = scratch("readbatch");
+    let good = dir.join("good.png");
+    let o = gaugebot(&[
+        "render",
+        "scene",
+        "--seed",
+        "3",
+        "--gauge",
+        "paper-type3",
+        "--value",
+        "6.4",
+        "--view",
+        "zoomed",
+        "--lighting",
+        "indoor",
+        "--out",
+        s(&good),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let empty = dir.join("empty.jpg");
+    std::fs::write(&empty, b"").unwrap();
+    let text = dir.join("notes.jpg");
+    std::fs::write(&text, b"this is not an image").unwrap();
+    let jpeg = dir.join("whole.jpg");
+    image::open(&good).unwrap().to_rgb8().save(&jpeg).unwrap();
+    let bytes = std::fs::read(&jpeg).unwrap();
+    let truncated = dir.join("truncated.jpg");
+    std::fs::write(&truncated, &bytes[..bytes.len() / 2]).unwrap();
+    let missing = dir.join("missing.png");
+    let annotated = dir.join("annotated");
+    let o = gaugebot(&[
+        "read",
+        s(&empty),
+        s(&good),
+        s(&text),
+        s(&truncated),
+        s(&missing),
+        "--gauge",
+        "paper-type3",
+        "--json",
+        "--annotate",
+        s(&annotated),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let lines: Vec<serde_json::Value> = stdout(&o)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 5, "{}", stdout(&o));
+    for key in [
+        "file",
+        "status",
+        "value",
+        "unit",
+        "uncertainty",
+        "reason",
+        "pointer_angle_deg",
+        "center_px",
+        "timings_ms",
+    ] {
+        assert!(lines[1].get(key).is_some(), "missing {key}: {}", lines[1]);
+    }
+    assert!(lines[1]["timings_ms"]["total"].as_f64().unwrap() > 0.0);
+    let reason = |i: usize| lines[i]["reason"].as_str().unwrap_or("").to_string();
+    assert_eq!(lines[0]["status"], "unread");
+    assert!(reason(0).contains("empty"), "{}", reason(0));
+    assert_eq!(lines[2]["status"], "unread");
+    assert!(reason(2).contains("not an image"), "{}", reason(2));
+    assert_eq!(lines[3]["status"], "unread");
+    assert!(reason(3).contains("truncated"), "{}", reason(3));
+    assert_eq!(lines[4]["status"], "unread");
+    assert!(reason(4).contains("cannot read"), "{}", reason(4));
+    // The good image is read, and read right, or honestly not ok.
+    if lines[1]["status"] == "ok" {
+        let v = lines[1]["value"].as_f64().unwrap();
+        assert!((v - 6.4).abs() < 0.2, "read {v} for 6.4");
+    }
+    assert!(annotated.join("good.annotated.png").exists());
+}

@@ -1,7 +1,9 @@
 //! One module per subcommand.
 
+pub mod bench;
 pub mod dataset;
 pub mod gauges;
+pub mod read;
 pub mod render;
 
 use std::path::Path;

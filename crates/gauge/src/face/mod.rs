@@ -32,6 +32,7 @@ mod housing;
 mod pointer;
 mod raster;
 mod text;
+pub use text::text_path;
 
 use image::RgbaImage;
 

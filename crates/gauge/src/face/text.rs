@@ -64,7 +64,7 @@ fn push_outline(pb: &mut PathBuilder, outline: &Outline, pen_x: f32) {
 /// The outline of `text` in pixels: one line, kerned, scaled so that a capital `H` is
 /// `cap_height_px` tall, its bounding box centred on `center_px`. Fill it with the
 /// non-zero rule. `None` when the text has no visible glyphs (empty or only spaces).
-pub(super) fn text_path(
+pub fn text_path(
     family: FontFamily,
     text: &str,
     center_px: [f64; 2],

@@ -1,0 +1,357 @@
+//! `gaugebot bench read`: reading accuracy and speed on simulated paper conditions and on
+//! every real photo in `testdata/real`.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use gaugebot_read::{ReadOptions, Reader, Reading, Status};
+use gaugebot_sim::{
+    GaugeChoice, LightingScene, Occlusion, RenderOptions, SceneRequest, View, render_frame,
+};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+
+use crate::args::BenchReadArgs;
+
+/// Accuracy of one cell of simulated conditions.
+#[derive(Debug, Serialize)]
+struct SimCell {
+    gauge: String,
+    condition: String,
+    images: usize,
+    mean_err_div: f64,
+    p95_err_div: f64,
+    max_err_div: f64,
+    unread_rate: f64,
+    uncertain_rate: f64,
+    wrong_but_ok: usize,
+}
+
+/// Accuracy on the real water-meter crops.
+#[derive(Debug, Serialize)]
+struct RealDials {
+    images: usize,
+    mae: f64,
+    within_0_2: f64,
+    unread_share: f64,
+    uncertain_share: f64,
+    wrong_but_ok: usize,
+}
+
+/// A real psi-200 photo's reading.
+#[derive(Debug, Serialize)]
+struct RealPsi {
+    file: String,
+    by_eye_psi: f64,
+    status: Status,
+    value: Option<f64>,
+    uncertainty: Option<f64>,
+    reason: Option<String>,
+}
+
+/// Median time per stage.
+#[derive(Debug, Serialize)]
+struct StageTime {
+    stage: String,
+    median_ms: f64,
+}
+
+#[derive(Debug, Serialize)]
+struct Report {
+    sim: Vec<SimCell>,
+    real_dials: Option<RealDials>,
+    real_psi: Vec<RealPsi>,
+    timings: Vec<StageTime>,
+}
+
+/// Runs the benchmark on one core and prints the table (or JSON).
+pub fn read(args: &BenchReadArgs) -> anyhow::Result<()> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .context("cannot start the benchmark's thread pool")?;
+    let mut all_timings: Vec<Reading> = Vec::new();
+    let mut report = Report {
+        sim: Vec::new(),
+        real_dials: None,
+        real_psi: Vec::new(),
+        timings: Vec::new(),
+    };
+    if !args.real_only {
+        let types = ["paper-type1", "paper-type2", "paper-type3"];
+        let mut cells: Vec<(String, Option<LightingScene>, f64)> = Vec::new();
+        for l in LightingScene::ALL {
+            cells.push((format!("{} 1.3 m", l.name()), Some(l), 1.3));
+        }
+        for h in [1.1, 1.5] {
+            cells.push((format!("indoor {h} m"), Some(LightingScene::Indoor), h));
+        }
+        let total = types.len() * cells.len() * args.count;
+        let bar = progress(total as u64, args.quiet);
+        for (t_idx, name) in types.iter().enumerate() {
+            let spec = gaugebot_gauge::builtin(name)?;
+            let reader = Reader::new(spec.clone(), ReadOptions::default())?;
+            for (c_idx, (label, lighting, height)) in cells.iter().enumerate() {
+                let mut errs = Vec::new();
+                let (mut unread, mut uncertain, mut wrong_ok) = (0, 0, 0);
+                for i in 0..args.count {
+                    let seed = args.seed ^ ((t_idx as u64) << 40 | (c_idx as u64) << 32 | i as u64);
+                    let request = SceneRequest {
+                        gauge: GaugeChoice::Spec(Box::new(spec.clone())),
+                        lighting: *lighting,
+                        occlusion: Some(Occlusion::None),
+                        view: View::Zoomed,
+                        distance_m: Some(2.5),
+                        gauge_height_m: Some(*height),
+                        ..SceneRequest::default()
+                    };
+                    // Rendering uses both cores; reading is timed on one.
+                    let frame = render_frame(seed, &request, &RenderOptions::default())?;
+                    let truth = frame.truth.gauges.first().map(|g| g.value);
+                    let reading = pool.install(|| reader.read(&frame.image));
+                    match (reading.status, reading.value, truth) {
+                        (Status::Unread, _, _) | (_, None, _) => unread += 1,
+                        (status, Some(v), Some(t)) => {
+                            let e = (v - t).abs() / spec.scale.minor_division;
+                            errs.push(e);
+                            if status == Status::Uncertain {
+                                uncertain += 1;
+                            } else if e > 1.0 {
+                                wrong_ok += 1;
+                            }
+                        }
+                        (_, _, None) => unread += 1,
+                    }
+                    all_timings.push(reading);
+                    bar.inc(1);
+                }
+                report.sim.push(summarise(
+                    name, label, args.count, errs, unread, uncertain, wrong_ok,
+                ));
+            }
+        }
+        bar.finish_and_clear();
+    }
+    if !args.sim_only {
+        let root = args.data.clone().unwrap_or_else(default_data_dir);
+        let dials = root.join("jomjol-dials");
+        if dials.join("labels.csv").exists() {
+            report.real_dials = Some(real_dials(&dials, &pool, &mut all_timings, args.quiet)?);
+        }
+        let psi = root.join("intel-psi-gauge/images");
+        if psi.exists() {
+            let reader = Reader::new(gaugebot_gauge::builtin("psi-200")?, ReadOptions::default())?;
+            for (file, eye) in [("gauge-1.jpg", 20.0), ("gauge-2.jpg", 30.0)] {
+                let r = pool.install(|| reader.read_file(&psi.join(file)));
+                report.real_psi.push(RealPsi {
+                    file: file.into(),
+                    by_eye_psi: eye,
+                    status: r.status,
+                    value: r.value,
+                    uncertainty: r.uncertainty,
+                    reason: r.reason.clone(),
+                });
+            }
+        }
+    }
+    report.timings = median_timings(&all_timings);
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print_report(&report);
+    }
+    Ok(())
+}
+
+fn summarise(
+    gauge: &str,
+    condition: &str,
+    images: usize,
+    mut errs: Vec<f64>,
+    unread: usize,
+    uncertain: usize,
+    wrong_but_ok: usize,
+) -> SimCell {
+    errs.sort_by(|a, b| a.total_cmp(b));
+    let n = errs.len().max(1) as f64;
+    SimCell {
+        gauge: gauge.into(),
+        condition: condition.into(),
+        images,
+        mean_err_div: errs.iter().sum::<f64>() / n,
+        p95_err_div: quantile(&errs, 0.95),
+        max_err_div: errs.last().copied().unwrap_or(f64::NAN),
+        unread_rate: unread as f64 / images.max(1) as f64,
+        uncertain_rate: uncertain as f64 / images.max(1) as f64,
+        wrong_but_ok,
+    }
+}
+
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
+}
+
+fn real_dials(
+    dir: &Path,
+    pool: &rayon::ThreadPool,
+    timings: &mut Vec<Reading>,
+    quiet: bool,
+) -> anyhow::Result<RealDials> {
+    let labels =
+        std::fs::read_to_string(dir.join("labels.csv")).context("cannot read labels.csv")?;
+    let reader = Reader::new(
+        gaugebot_gauge::builtin("water-meter-dial")?,
+        ReadOptions::default(),
+    )?;
+    let rows: Vec<(String, f64)> = labels
+        .lines()
+        .skip(1)
+        .filter_map(|l| {
+            let mut f = l.split(',');
+            Some((f.next()?.to_string(), f.next()?.parse().ok()?))
+        })
+        .collect();
+    let bar = progress(rows.len() as u64, quiet);
+    let (mut sum, mut within, mut unread, mut uncertain, mut wrong_ok, mut n) =
+        (0.0, 0usize, 0usize, 0usize, 0usize, 0usize);
+    for (file, truth) in &rows {
+        let r = pool.install(|| reader.read_file(&dir.join("images").join(file)));
+        match (r.status, r.value) {
+            (Status::Unread, _) | (_, None) => unread += 1,
+            (status, Some(v)) => {
+                let d = (v - truth).rem_euclid(10.0);
+                let e = d.min(10.0 - d);
+                sum += e;
+                n += 1;
+                if e <= 0.2 {
+                    within += 1;
+                }
+                if status == Status::Uncertain {
+                    uncertain += 1;
+                } else if e > 0.5 {
+                    wrong_ok += 1;
+                }
+            }
+        }
+        timings.push(r);
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    Ok(RealDials {
+        images: rows.len(),
+        mae: sum / n.max(1) as f64,
+        within_0_2: within as f64 / rows.len().max(1) as f64,
+        unread_share: unread as f64 / rows.len().max(1) as f64,
+        uncertain_share: uncertain as f64 / rows.len().max(1) as f64,
+        wrong_but_ok: wrong_ok,
+    })
+}
+
+fn median_timings(readings: &[Reading]) -> Vec<StageTime> {
+    let mut stages: Vec<String> = Vec::new();
+    for r in readings {
+        for (s, _) in &r.timings_ms.0 {
+            if !stages.contains(s) {
+                stages.push(s.clone());
+            }
+        }
+    }
+    stages.push("total".into());
+    stages
+        .into_iter()
+        .map(|stage| {
+            let mut v: Vec<f64> = readings
+                .iter()
+                .filter_map(|r| {
+                    if stage == "total" {
+                        Some(r.timings_ms.total_ms())
+                    } else {
+                        r.timings_ms.get(&stage)
+                    }
+                })
+                .collect();
+            v.sort_by(|a, b| a.total_cmp(b));
+            StageTime {
+                median_ms: quantile(&v, 0.5),
+                stage,
+            }
+        })
+        .collect()
+}
+
+fn print_report(r: &Report) {
+    if !r.sim.is_empty() {
+        println!(
+            "Simulated zoomed views at 2.5 m (errors in minor divisions; 'wrong ok' = error > 1 division with status ok)"
+        );
+        println!(
+            "{:<12} {:<16} {:>6} {:>8} {:>8} {:>8} {:>8} {:>10} {:>9}",
+            "gauge", "condition", "images", "mean", "p95", "max", "unread", "uncertain", "wrong ok"
+        );
+        for c in &r.sim {
+            println!(
+                "{:<12} {:<16} {:>6} {:>8.3} {:>8.3} {:>8.3} {:>7.1}% {:>9.1}% {:>9}",
+                c.gauge,
+                c.condition,
+                c.images,
+                c.mean_err_div,
+                c.p95_err_div,
+                c.max_err_div,
+                c.unread_rate * 100.0,
+                c.uncertain_rate * 100.0,
+                c.wrong_but_ok
+            );
+        }
+        println!();
+    }
+    if let Some(d) = &r.real_dials {
+        println!(
+            "Real water-meter dials: {} images, MAE {:.3} dial units, {:.1}% within 0.2, {:.1}% unread, {:.1}% uncertain, {} wrong but ok (> 0.5)",
+            d.images,
+            d.mae,
+            d.within_0_2 * 100.0,
+            d.unread_share * 100.0,
+            d.uncertain_share * 100.0,
+            d.wrong_but_ok
+        );
+    }
+    for p in &r.real_psi {
+        println!(
+            "Real psi-200 {}: by eye {} psi, read {:?} {} +/- {} {}",
+            p.file,
+            p.by_eye_psi,
+            p.status,
+            p.value.map(|v| format!("{v:.1}")).unwrap_or("-".into()),
+            p.uncertainty
+                .map(|v| format!("{v:.1}"))
+                .unwrap_or("-".into()),
+            p.reason.as_deref().unwrap_or("")
+        );
+    }
+    println!();
+    println!("Median time per stage, one core:");
+    for t in &r.timings {
+        println!("  {:<12} {:>8.2} ms", t.stage, t.median_ms);
+    }
+}
+
+fn progress(n: u64, quiet: bool) -> ProgressBar {
+    let bar = if quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(n)
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} {elapsed} elapsed, about {eta} left")
+            .expect("the progress template is valid"),
+    );
+    bar
+}
+
+/// `testdata/real` of the source tree this binary was built from.
+fn default_data_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../testdata/real")
+}

@@ -1,0 +1,166 @@
+//! Pictures of a reading, so a person can check it at a glance: the dial found, the scale
+//! region the reading used, the pointer line and the value with its status.
+
+use gaugebot_gauge::GaugeSpec;
+use gaugebot_gauge::face::text_path;
+use gaugebot_gauge::spec::FontFamily;
+use gaugebot_geometry::Homography;
+use image::RgbImage;
+use tiny_skia::{Color, FillRule, Paint, PathBuilder, Pixmap, Stroke, Transform};
+
+use crate::reading::{Reading, Status};
+
+/// Draws `reading` over `image`.
+pub fn annotate(image: &RgbImage, spec: &GaugeSpec, reading: &Reading) -> RgbImage {
+    let (w, h) = image.dimensions();
+    let Some(mut pixmap) = Pixmap::new(w, h) else {
+        return image.clone();
+    };
+    for (dst, src) in pixmap.pixels_mut().iter_mut().zip(image.pixels()) {
+        *dst = tiny_skia::ColorU8::from_rgba(src[0], src[1], src[2], 255).premultiply();
+    }
+    let line = (w.min(h) as f32 / 300.0).max(1.0);
+    let ev = &reading.evidence;
+    if let Some([cx, cy, r]) = ev.dial_circle_px {
+        stroke_circle(
+            &mut pixmap,
+            cx,
+            cy,
+            r,
+            Color::from_rgba8(40, 220, 60, 220),
+            line,
+        );
+    }
+    if let Some(rows) = ev.image_from_face_mm {
+        let map = Homography::from_rows(rows);
+        // The scale's arc (the region the value was read from) and its end ticks.
+        let r_scale = spec.face.scale_radius * spec.dial_diameter_mm / 2.0;
+        let mut pb = PathBuilder::new();
+        let (a0, a1) = (
+            spec.start_angle_deg().min(spec.end_angle_deg()),
+            spec.start_angle_deg().max(spec.end_angle_deg()),
+        );
+        let steps = 90;
+        for i in 0..=steps {
+            let a = (a0 + (a1 - a0) * i as f64 / steps as f64).to_radians();
+            if let Some(p) = map.apply([r_scale * a.sin(), -r_scale * a.cos()]) {
+                if i == 0 {
+                    pb.move_to(p[0] as f32, p[1] as f32);
+                } else {
+                    pb.line_to(p[0] as f32, p[1] as f32);
+                }
+            }
+        }
+        if let Some(path) = pb.finish() {
+            stroke(
+                &mut pixmap,
+                &path,
+                Color::from_rgba8(40, 140, 255, 230),
+                line * 1.5,
+            );
+        }
+        if let Some(angle) = reading.pointer_angle_deg {
+            let a = angle.to_radians();
+            let len = spec.pointer.length_mm;
+            let (Some(p0), Some(p1)) = (
+                map.apply([0.0, 0.0]),
+                map.apply([len * a.sin(), -len * a.cos()]),
+            ) else {
+                return to_rgb(&pixmap);
+            };
+            let mut pb = PathBuilder::new();
+            pb.move_to(p0[0] as f32, p0[1] as f32);
+            pb.line_to(p1[0] as f32, p1[1] as f32);
+            if let Some(path) = pb.finish() {
+                stroke(
+                    &mut pixmap,
+                    &path,
+                    Color::from_rgba8(255, 40, 40, 230),
+                    line * 1.5,
+                );
+            }
+            stroke_circle(
+                &mut pixmap,
+                p0[0],
+                p0[1],
+                3.0 * line as f64,
+                Color::from_rgba8(255, 40, 40, 230),
+                line,
+            );
+        }
+    }
+    let (label, color) = match (reading.status, reading.value) {
+        (Status::Unread, _) | (_, None) => (
+            format!("UNREAD: {}", reading.reason.as_deref().unwrap_or("")),
+            Color::from_rgba8(255, 60, 60, 255),
+        ),
+        (status, Some(v)) => (
+            format!(
+                "{}{v:.3} +/- {:.3} {}",
+                if status == Status::Uncertain {
+                    "? "
+                } else {
+                    ""
+                },
+                reading.uncertainty.unwrap_or(f64::NAN),
+                reading.unit
+            ),
+            if status == Status::Ok {
+                Color::from_rgba8(60, 255, 90, 255)
+            } else {
+                Color::from_rgba8(255, 200, 40, 255)
+            },
+        ),
+    };
+    let label: String = label.chars().filter(|c| c.is_ascii()).take(70).collect();
+    let cap = (h as f64 / 24.0).clamp(8.0, 40.0);
+    let x_center = (label.len() as f64 * cap * 0.42 + cap * 0.5).min(w as f64 / 2.0);
+    if let Some(path) = text_path(FontFamily::SansBold, &label, [x_center, cap * 1.2], cap) {
+        let mut shadow = Paint::default();
+        shadow.set_color(Color::from_rgba8(0, 0, 0, 200));
+        shadow.anti_alias = true;
+        let thick = Stroke {
+            width: (cap * 0.25) as f32,
+            ..Stroke::default()
+        };
+        pixmap.stroke_path(&path, &shadow, &thick, Transform::identity(), None);
+        let mut paint = Paint::default();
+        paint.set_color(color);
+        paint.anti_alias = true;
+        pixmap.fill_path(
+            &path,
+            &paint,
+            FillRule::Winding,
+            Transform::identity(),
+            None,
+        );
+    }
+    to_rgb(&pixmap)
+}
+
+fn stroke(pixmap: &mut Pixmap, path: &tiny_skia::Path, color: Color, width: f32) {
+    let mut paint = Paint::default();
+    paint.set_color(color);
+    paint.anti_alias = true;
+    let stroke = Stroke {
+        width,
+        ..Stroke::default()
+    };
+    pixmap.stroke_path(path, &paint, &stroke, Transform::identity(), None);
+}
+
+fn stroke_circle(pixmap: &mut Pixmap, cx: f64, cy: f64, r: f64, color: Color, width: f32) {
+    if let Some(path) = PathBuilder::from_circle(cx as f32, cy as f32, r.max(0.5) as f32) {
+        stroke(pixmap, &path, color, width);
+    }
+}
+
+fn to_rgb(pixmap: &Pixmap) -> RgbImage {
+    let (w, h) = (pixmap.width(), pixmap.height());
+    let mut out = RgbImage::new(w, h);
+    for (dst, src) in out.pixels_mut().zip(pixmap.pixels()) {
+        let c = src.demultiply();
+        *dst = image::Rgb([c.red(), c.green(), c.blue()]);
+    }
+    out
+}

@@ -1,0 +1,450 @@
+//! Finding the pointer on the unwrapped dial.
+//!
+//! This is the paper's line Hough transform restricted to lines through the pivot (the
+//! paper requires the pointer line to pass near it anyway): every sample of the polar image
+//! votes for its angle with its *pointer-likeness*, and the pointer is the angle whose ray
+//! is pointer-like along most of the pointer's length. Then, past the paper, the needle's
+//! axis is fitted by weighted least squares to the pointer samples around that angle, which
+//! gives a sub-sample angle, a residual for the uncertainty, and robustness to parallax (the
+//! pointer rides above the dial, so in the dial's front view it is shifted, not turned).
+
+use gaugebot_gauge::GaugeSpec;
+use gaugebot_gauge::spec::Color;
+
+use crate::polar::PolarImage;
+
+/// How pointer-like a colour is, relative to the dial around it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PointerContrast {
+    /// A chromatic pointer (red, yellow, blue): likeness from hue and saturation.
+    Chroma {
+        /// The pointer's normalised chromaticity direction (r, g, b minus grey, unit length).
+        direction: [f32; 3],
+    },
+    /// A dark pointer on a lighter dial.
+    Dark,
+    /// A light pointer on a darker dial.
+    Light,
+}
+
+impl PointerContrast {
+    /// The contrast to look for, from the spec's pointer and face colours.
+    pub fn from_spec(spec: &GaugeSpec) -> PointerContrast {
+        PointerContrast::between(spec.pointer.color, spec.face.color)
+    }
+
+    /// The contrast of a feature of colour `fg` on a background of colour `bg`.
+    pub fn between(fg: Color, bg: Color) -> PointerContrast {
+        let p = fg.0.map(|c| c as f32 / 255.0);
+        let f = bg.0.map(|c| c as f32 / 255.0);
+        let grey = (p[0] + p[1] + p[2]) / 3.0;
+        let chroma: [f32; 3] = std::array::from_fn(|i| p[i] - grey);
+        let norm = chroma.iter().map(|c| c * c).sum::<f32>().sqrt();
+        if norm > 0.25 {
+            PointerContrast::Chroma {
+                direction: chroma.map(|c| c / norm),
+            }
+        } else if luma(p) < luma(f) {
+            PointerContrast::Dark
+        } else {
+            PointerContrast::Light
+        }
+    }
+}
+
+/// How much a colour looks like a chromatic pointer of chromaticity `direction`, 0..1:
+/// saturation along that hue relative to brightness, so shade does not change it.
+pub fn chroma_likeness(px: [f32; 3], direction: [f32; 3]) -> f32 {
+    let grey = (px[0] + px[1] + px[2]) / 3.0;
+    let along: f32 = (0..3).map(|i| (px[i] - grey) * direction[i]).sum();
+    (along / grey.max(0.05) * 1.2).clamp(0.0, 1.0)
+}
+
+fn luma(c: [f32; 3]) -> f32 {
+    0.299 * c[0] + 0.587 * c[1] + 0.114 * c[2]
+}
+
+/// Pointer-likeness of every polar sample, in `[0, 1]` (0 where there is no sample).
+///
+/// Luminance contrast is measured against the brightest of the samples within
+/// `background_deg` on either side at the same radius (an angular top-hat), so broad
+/// shadows and shading cancel and only features narrower than the window remain.
+pub fn likeness(polar: &PolarImage, contrast: PointerContrast, background_deg: f64) -> Vec<f32> {
+    let rows = polar.rows();
+    let cols = polar.columns;
+    let mut out = vec![0.0f32; rows * cols];
+    let half = ((background_deg / polar.step_deg).round() as usize).max(1);
+    for r in 0..rows {
+        let row: Vec<Option<[f32; 3]>> = (0..cols).map(|c| polar.at(r, c)).collect();
+        match contrast {
+            PointerContrast::Chroma { direction } => {
+                for (c, s) in row.iter().enumerate() {
+                    if let Some(px) = s {
+                        out[r * cols + c] = chroma_likeness(*px, direction);
+                    }
+                }
+            }
+            PointerContrast::Dark | PointerContrast::Light => {
+                let dark = contrast == PointerContrast::Dark;
+                let lum: Vec<Option<f32>> = row.iter().map(|s| s.map(luma)).collect();
+                let bg = sliding_extreme(&lum, half, dark);
+                for c in 0..cols {
+                    if let (Some(l), Some(b)) = (lum[c], bg[c]) {
+                        let d = if dark { b - l } else { l - b };
+                        out[r * cols + c] = (d / (b.max(l)).max(0.08) * 2.0).clamp(0.0, 1.0);
+                    }
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Running maximum (`max = true`) or minimum over a window of `half` on each side; the
+/// window wraps when the row covers a full turn.
+fn sliding_extreme(values: &[Option<f32>], half: usize, max: bool) -> Vec<Option<f32>> {
+    let n = values.len();
+    (0..n)
+        .map(|i| {
+            let lo = i.saturating_sub(half);
+            let hi = (i + half).min(n - 1);
+            values[lo..=hi]
+                .iter()
+                .flatten()
+                .copied()
+                .reduce(|a, b| if max == (b > a) { b } else { a })
+        })
+        .collect()
+}
+
+/// A candidate pointer direction.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PointerCandidate {
+    /// Angle, degrees (project convention).
+    pub angle_deg: f64,
+    /// Share of the pointer's band that looks like pointer at this angle, 0..1.
+    pub score: f64,
+}
+
+/// Scores every column: the `quantile` (e.g. 0.3) of likeness over the rows, so a column
+/// scores high only if most of the band (the pointer's length) is pointer-like, which
+/// numerals and ticks crossing the band are not.
+pub fn column_scores(likeness: &[f32], rows: usize, columns: usize, quantile: f64) -> Vec<f64> {
+    let mut col = vec![0.0f32; rows];
+    (0..columns)
+        .map(|c| {
+            for (r, v) in col.iter_mut().enumerate() {
+                *v = likeness[r * columns + c];
+            }
+            col.sort_by(|a, b| a.total_cmp(b));
+            let k = ((rows as f64 - 1.0) * quantile).round() as usize;
+            col[k.min(rows - 1)] as f64
+        })
+        .collect()
+}
+
+/// Local maxima of `scores` (wrapping if `wraps`), best first, at least `separation`
+/// columns apart, with parabolic sub-column refinement.
+pub fn peaks(scores: &[f64], separation: usize, wraps: bool, max_count: usize) -> Vec<(f64, f64)> {
+    let n = scores.len();
+    let at = |i: isize| -> f64 {
+        if wraps {
+            scores[i.rem_euclid(n as isize) as usize]
+        } else if i < 0 || i >= n as isize {
+            f64::NEG_INFINITY
+        } else {
+            scores[i as usize]
+        }
+    };
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]));
+    let mut found: Vec<(f64, f64)> = Vec::new();
+    for i in order {
+        if found.len() >= max_count {
+            break;
+        }
+        let s = scores[i];
+        if s <= 0.0 {
+            break;
+        }
+        let far = found.iter().all(|&(c, _)| {
+            let d = (c - i as f64).abs();
+            let d = if wraps { d.min(n as f64 - d) } else { d };
+            d >= separation as f64
+        });
+        if !far {
+            continue;
+        }
+        let (l, r) = (at(i as isize - 1), at(i as isize + 1));
+        let denom = l - 2.0 * s + r;
+        let offset = if denom < 0.0 && l.is_finite() && r.is_finite() {
+            (0.5 * (l - r) / denom).clamp(-0.5, 0.5)
+        } else {
+            0.0
+        };
+        found.push((i as f64 + offset, s));
+    }
+    found
+}
+
+/// A pointer axis fitted to the samples near a candidate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AxisFit {
+    /// Direction of the axis from the pivot outward, degrees (project convention).
+    pub angle_deg: f64,
+    /// Standard error of the angle from the fit's residuals, degrees.
+    pub angle_sigma_deg: f64,
+    /// Distance of the fitted axis from the pivot, millimetres.
+    pub pivot_offset_mm: f64,
+    /// Effective number of samples in the fit.
+    pub samples: f64,
+}
+
+/// Fits the pointer's axis by weighted least squares to the samples within `half_width_mm`
+/// of the ray at `angle_deg` whose likeness exceeds `min_likeness`. The window is a strip of
+/// constant width, not an angular wedge, so a feature running parallel to the pointer (its
+/// shadow) enters it equally at every radius and cannot turn the fit.
+pub fn fit_axis(
+    polar: &PolarImage,
+    likeness: &[f32],
+    angle_deg: f64,
+    half_width_mm: f64,
+    min_likeness: f32,
+) -> Option<AxisFit> {
+    let cols = polar.columns;
+    let mut sw = 0.0;
+    let mut sx = 0.0;
+    let mut sy = 0.0;
+    let mut pts: Vec<(f64, f64, f64)> = Vec::new();
+    for (r_idx, &r) in polar.radii_mm.iter().enumerate() {
+        for c in 0..cols {
+            let a = polar.angle_deg(c as f64);
+            let d = wrap_deg(a - angle_deg).to_radians();
+            if d.abs() > std::f64::consts::FRAC_PI_2 || (r * d.sin()).abs() > half_width_mm {
+                continue;
+            }
+            let w = likeness[r_idx * cols + c];
+            if w < min_likeness {
+                continue;
+            }
+            let ar = a.to_radians();
+            let (x, y) = (r * ar.sin(), -r * ar.cos());
+            let w = w as f64;
+            sw += w;
+            sx += w * x;
+            sy += w * y;
+            pts.push((x, y, w));
+        }
+    }
+    if pts.len() < 6 || sw <= 0.0 {
+        return None;
+    }
+    let (mx, my) = (sx / sw, sy / sw);
+    let (mut cxx, mut cxy, mut cyy) = (0.0, 0.0, 0.0);
+    for &(x, y, w) in &pts {
+        cxx += w * (x - mx) * (x - mx);
+        cxy += w * (x - mx) * (y - my);
+        cyy += w * (y - my) * (y - my);
+    }
+    // Principal axis of the weighted scatter.
+    let theta = 0.5 * (2.0 * cxy).atan2(cxx - cyy);
+    let (dx, dy) = (theta.cos(), theta.sin());
+    // Orient outward: toward the samples' centroid from the pivot.
+    let (dx, dy) = if dx * mx + dy * my < 0.0 {
+        (-dx, -dy)
+    } else {
+        (dx, dy)
+    };
+    let mut resid2 = 0.0;
+    let mut spread2 = 0.0;
+    for &(x, y, w) in &pts {
+        let perp = (x - mx) * (-dy) + (y - my) * dx;
+        let along = (x - mx) * dx + (y - my) * dy;
+        resid2 += w * perp * perp;
+        spread2 += w * along * along;
+    }
+    let n_eff = sw * sw / pts.iter().map(|p| p.2 * p.2).sum::<f64>();
+    let sigma_perp = (resid2 / sw).sqrt();
+    let spread = (spread2 / sw).sqrt().max(1e-9);
+    // Angle standard error of a line fit: sigma_perp / (spread * sqrt(n)).
+    let angle_sigma = (sigma_perp / (spread * n_eff.max(1.0).sqrt())).to_degrees();
+    let pivot_offset = (mx * (-dy) + my * dx).abs();
+    // Project convention: angle clockwise from up; up is -y.
+    let angle = dx.atan2(-dy).to_degrees();
+    Some(AxisFit {
+        angle_deg: angle,
+        angle_sigma_deg: angle_sigma,
+        pivot_offset_mm: pivot_offset,
+        samples: n_eff,
+    })
+}
+
+/// An angle difference wrapped to `(-180, 180]`.
+pub fn wrap_deg(a: f64) -> f64 {
+    let w = (a + 180.0).rem_euclid(360.0) - 180.0;
+    if w == -180.0 { 180.0 } else { w }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::polar::PolarImage;
+
+    /// A synthetic polar image: white dial, a dark pointer of `width_deg` at `angle`.
+    fn synthetic(angle: f64, width_deg: f64) -> PolarImage {
+        let columns = 720;
+        let radii: Vec<f64> = (0..20).map(|i| 10.0 + i as f64 * 1.5).collect();
+        let mut samples = Vec::new();
+        for _ in &radii {
+            for c in 0..columns {
+                let a = c as f64 * 0.5;
+                let v = if wrap_deg(a - angle).abs() < width_deg / 2.0 {
+                    0.1
+                } else {
+                    0.9
+                };
+                samples.push(Some([v, v, v]));
+            }
+        }
+        PolarImage {
+            start_deg: 0.0,
+            step_deg: 0.5,
+            columns,
+            radii_mm: radii,
+            samples,
+        }
+    }
+
+    #[test]
+    fn finds_a_dark_pointer_and_fits_its_axis() {
+        for angle in [0.0, 37.3, 181.0, 359.0] {
+            let polar = synthetic(angle, 2.0);
+            let like = likeness(&polar, PointerContrast::Dark, 6.0);
+            let scores = column_scores(&like, polar.rows(), polar.columns, 0.3);
+            let best = peaks(&scores, 10, true, 2);
+            let a = polar.angle_deg(best[0].0);
+            assert!(wrap_deg(a - angle).abs() < 0.6, "{angle}: peak at {a}");
+            let fit = fit_axis(&polar, &like, a, 1.0, 0.3).unwrap();
+            assert!(
+                wrap_deg(fit.angle_deg - angle).abs() < 0.3,
+                "{angle}: fit {}",
+                fit.angle_deg
+            );
+            assert!(fit.pivot_offset_mm < 0.5);
+        }
+    }
+
+    #[test]
+    fn a_broad_shadow_is_not_a_pointer() {
+        // A shadow 60 deg wide and a thin pointer elsewhere: the top-hat keeps the pointer.
+        let mut polar = synthetic(200.0, 1.5);
+        for (i, s) in polar.samples.iter_mut().enumerate() {
+            let a = (i % 720) as f64 * 0.5;
+            if (30.0..90.0).contains(&a) {
+                *s = s.map(|p| p.map(|v| v * 0.4));
+            }
+        }
+        let like = likeness(&polar, PointerContrast::Dark, 6.0);
+        let scores = column_scores(&like, polar.rows(), polar.columns, 0.3);
+        let best = peaks(&scores, 10, true, 1);
+        assert!(wrap_deg(polar.angle_deg(best[0].0) - 200.0).abs() < 1.0);
+    }
+
+    #[test]
+    fn wrap_is_symmetric() {
+        assert_eq!(wrap_deg(190.0), -170.0);
+        assert_eq!(wrap_deg(-190.0), 170.0);
+        assert_eq!(wrap_deg(180.0), 180.0);
+    }
+}
+
+/// A wide coloured pointer (a water meter's wedge or teardrop) found as a blob.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BlobAxis {
+    /// Direction from the blob's pivot end to its tip, degrees (project convention).
+    pub angle_deg: f64,
+    /// Standard error of the direction, degrees.
+    pub angle_sigma_deg: f64,
+    /// Blob area, square millimetres.
+    pub area_mm2: f64,
+    /// Elongation: major over minor standard deviation.
+    pub elongation: f64,
+}
+
+/// The axis of a wide pointer from the pointer-like samples of a grid over the dial:
+/// `points` are `(x_mm, y_mm, likeness)`. The principal axis of the blob passes through
+/// pivot and tip whatever the pivot's estimate; the tip is the end of the long tail, since
+/// a wedge's or teardrop's mass gathers at the pivot end.
+pub fn blob_axis(points: &[(f64, f64, f32)], min_likeness: f32, cell_mm2: f64) -> Option<BlobAxis> {
+    let kept: Vec<(f64, f64, f64)> = points
+        .iter()
+        .filter(|p| p.2 >= min_likeness)
+        .map(|&(x, y, w)| (x, y, w as f64))
+        .collect();
+    if kept.len() < 12 {
+        return None;
+    }
+    let sw: f64 = kept.iter().map(|p| p.2).sum();
+    let mx = kept.iter().map(|p| p.0 * p.2).sum::<f64>() / sw;
+    let my = kept.iter().map(|p| p.1 * p.2).sum::<f64>() / sw;
+    let (mut cxx, mut cxy, mut cyy) = (0.0, 0.0, 0.0);
+    for &(x, y, w) in &kept {
+        cxx += w * (x - mx) * (x - mx);
+        cxy += w * (x - mx) * (y - my);
+        cyy += w * (y - my) * (y - my);
+    }
+    let (cxx, cxy, cyy) = (cxx / sw, cxy / sw, cyy / sw);
+    let theta = 0.5 * (2.0 * cxy).atan2(cxx - cyy);
+    let (dx, dy) = (theta.cos(), theta.sin());
+    let tr = cxx + cyy;
+    let det = cxx * cyy - cxy * cxy;
+    let disc = (tr * tr / 4.0 - det).max(0.0).sqrt();
+    let (l1, l2) = (tr / 2.0 + disc, (tr / 2.0 - disc).max(1e-12));
+    // Third moment along the axis: positive means the long tail (the tip) lies at +axis.
+    let skew: f64 = kept
+        .iter()
+        .map(|&(x, y, w)| w * ((x - mx) * dx + (y - my) * dy).powi(3))
+        .sum::<f64>()
+        / sw;
+    let (dx, dy) = if skew >= 0.0 { (dx, dy) } else { (-dx, -dy) };
+    let n = kept.len() as f64;
+    // Axis direction error of a scatter: about sqrt(l2 / l1 / n) radians.
+    let sigma = (l2 / l1 / n).sqrt().to_degrees();
+    Some(BlobAxis {
+        angle_deg: dx.atan2(-dy).to_degrees(),
+        angle_sigma_deg: sigma,
+        area_mm2: n * cell_mm2,
+        elongation: (l1 / l2).sqrt(),
+    })
+}
+
+#[cfg(test)]
+mod blob_tests {
+    use super::*;
+
+    #[test]
+    fn a_wedge_points_at_its_narrow_end() {
+        for angle in [10.0f64, 100.0, 200.0, 300.0] {
+            let a = angle.to_radians();
+            let (ux, uy) = (a.sin(), -a.cos());
+            let mut pts = Vec::new();
+            for i in -80..80 {
+                for j in -80..80 {
+                    let (x, y) = (i as f64 * 0.1, j as f64 * 0.1);
+                    let along = x * ux + y * uy;
+                    let across = (x * -uy + y * ux).abs();
+                    // Wide (1.8 mm) at the pivot, a point at 5 mm.
+                    let inside = (0.0..5.0).contains(&along) && across < 1.8 * (1.0 - along / 5.0);
+                    let hub = x.hypot(y) < 1.5;
+                    pts.push((x, y, if inside || hub { 1.0 } else { 0.0 }));
+                }
+            }
+            let b = blob_axis(&pts, 0.5, 0.01).unwrap();
+            assert!(
+                wrap_deg(b.angle_deg - angle).abs() < 1.0,
+                "{angle}: {}",
+                b.angle_deg
+            );
+        }
+    }
+}

@@ -1,0 +1,132 @@
+//! Polar sampling of the dial in its front view: the image is sampled on a grid of angles
+//! (project convention: degrees clockwise from 12 o'clock) and radii (millimetres on the
+//! dial) through the image-from-face mapping, so every later stage works on an unwrapped,
+//! perspective-free dial without warping the whole image.
+
+use gaugebot_geometry::Homography;
+use image::RgbImage;
+
+/// A polar grid of samples: `columns` angles by `rows` radii, row-major by radius.
+#[derive(Debug, Clone)]
+pub struct PolarImage {
+    /// Angle of column 0, degrees.
+    pub start_deg: f64,
+    /// Angle step between columns, degrees (positive).
+    pub step_deg: f64,
+    /// Number of angle columns.
+    pub columns: usize,
+    /// Radius of each row, millimetres from the pivot.
+    pub radii_mm: Vec<f64>,
+    /// Linear RGB samples in `[0, 1]`, `rows * columns`; `None` where the ray leaves the image.
+    pub samples: Vec<Option<[f32; 3]>>,
+}
+
+impl PolarImage {
+    /// Angle of a column, degrees.
+    pub fn angle_deg(&self, column: f64) -> f64 {
+        self.start_deg + column * self.step_deg
+    }
+
+    /// The sample at `(row, column)`.
+    pub fn at(&self, row: usize, column: usize) -> Option<[f32; 3]> {
+        self.samples[row * self.columns + column]
+    }
+
+    /// Number of radius rows.
+    pub fn rows(&self) -> usize {
+        self.radii_mm.len()
+    }
+}
+
+/// Maps front-view millimetres (x right, y down from the pivot) to image pixels.
+#[derive(Debug, Clone, Copy)]
+pub struct FaceToImage {
+    /// Homography from face millimetres to image pixels.
+    pub image_from_face_mm: Homography,
+}
+
+impl FaceToImage {
+    /// Image pixel of the dial point at `angle_deg`, `radius_mm`.
+    pub fn pixel(&self, angle_deg: f64, radius_mm: f64) -> Option<[f64; 2]> {
+        let a = angle_deg.to_radians();
+        self.image_from_face_mm
+            .apply([radius_mm * a.sin(), -radius_mm * a.cos()])
+    }
+}
+
+/// Samples `image` on a polar grid through `map`.
+pub fn sample_polar(
+    image: &RgbImage,
+    map: &FaceToImage,
+    start_deg: f64,
+    step_deg: f64,
+    columns: usize,
+    radii_mm: &[f64],
+) -> PolarImage {
+    let mut samples = Vec::with_capacity(columns * radii_mm.len());
+    for &r in radii_mm {
+        for c in 0..columns {
+            let angle = start_deg + c as f64 * step_deg;
+            samples.push(map.pixel(angle, r).and_then(|p| bilinear_rgb(image, p)));
+        }
+    }
+    PolarImage {
+        start_deg,
+        step_deg,
+        columns,
+        radii_mm: radii_mm.to_vec(),
+        samples,
+    }
+}
+
+/// Bilinear RGB sample in `[0, 1]` at continuous pixel coordinates; `None` outside.
+pub fn bilinear_rgb(image: &RgbImage, p: [f64; 2]) -> Option<[f32; 3]> {
+    let (w, h) = image.dimensions();
+    let fx = p[0] - 0.5;
+    let fy = p[1] - 0.5;
+    if !(fx >= 0.0 && fy >= 0.0 && fx <= (w - 1) as f64 && fy <= (h - 1) as f64) {
+        return None;
+    }
+    let x0 = (fx as u32).min(w.saturating_sub(2));
+    let y0 = (fy as u32).min(h.saturating_sub(2));
+    let tx = (fx - x0 as f64) as f32;
+    let ty = (fy - y0 as f64) as f32;
+    let px = |x: u32, y: u32| image.get_pixel(x.min(w - 1), y.min(h - 1)).0;
+    let (a, b, c, d) = (
+        px(x0, y0),
+        px(x0 + 1, y0),
+        px(x0, y0 + 1),
+        px(x0 + 1, y0 + 1),
+    );
+    Some(std::array::from_fn(|i| {
+        let top = a[i] as f32 * (1.0 - tx) + b[i] as f32 * tx;
+        let bottom = c[i] as f32 * (1.0 - tx) + d[i] as f32 * tx;
+        (top * (1.0 - ty) + bottom * ty) / 255.0
+    }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn identity_scale_maps_angles_the_project_way() {
+        // 10 px per mm, pivot at (100, 100).
+        let map = FaceToImage {
+            image_from_face_mm: Homography::translation(100.0, 100.0)
+                .compose(&Homography::scaling(10.0, 10.0)),
+        };
+        let up = map.pixel(0.0, 5.0).unwrap();
+        assert!((up[0] - 100.0).abs() < 1e-9 && (up[1] - 50.0).abs() < 1e-9);
+        let right = map.pixel(90.0, 5.0).unwrap();
+        assert!((right[0] - 150.0).abs() < 1e-9 && (right[1] - 100.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn samples_outside_are_none() {
+        let img = RgbImage::from_pixel(10, 10, image::Rgb([255, 0, 0]));
+        assert_eq!(bilinear_rgb(&img, [5.0, 5.0]), Some([1.0, 0.0, 0.0]));
+        assert_eq!(bilinear_rgb(&img, [-1.0, 5.0]), None);
+        assert_eq!(bilinear_rgb(&img, [5.0, 9.9]), None);
+    }
+}

@@ -1,0 +1,533 @@
+//! The reading pipeline: dial, front view (by template and homography, or by the rim's
+//! geometry), pointer, scale, value, uncertainty and status.
+
+use std::path::Path;
+use std::time::Instant;
+
+use gaugebot_gauge::GaugeSpec;
+use gaugebot_gauge::spec::Template;
+use gaugebot_geometry::Homography;
+use image::RgbImage;
+
+use crate::decode::{DecodeLimits, load_rgb};
+use crate::dial::{CircleOptions, RimOptions, find_circles, fit_ellipse, rim_points};
+use crate::error::ReadError;
+use crate::gray::gray_from_rgb;
+use crate::pointer::{PointerContrast, column_scores, fit_axis, likeness, peaks, wrap_deg};
+use crate::polar::{FaceToImage, sample_polar};
+use crate::reading::{Evidence, Reading, Status, Timings};
+use crate::scale::{correct_with_ticks, detect_ticks, match_ticks};
+use crate::template::{PreparedTemplate, TemplateOptions, rectify_by_template};
+
+/// Settings of the reader; `Default` holds the values the benchmark justifies.
+#[derive(Debug, Clone)]
+pub struct ReadOptions {
+    /// Decoding limits.
+    pub decode: DecodeLimits,
+    /// Dial finding.
+    pub circle: CircleOptions,
+    /// Template matching and homography.
+    pub template: TemplateOptions,
+    /// Angle step of the pointer search, degrees.
+    pub pointer_step_deg: f64,
+    /// Angle step of the tick search, degrees.
+    pub tick_step_deg: f64,
+    /// A pointer candidate needs at least this share of its length to look like pointer.
+    pub min_pointer_score: f64,
+    /// A second candidate scoring at least this share of the best makes the reading
+    /// ambiguous.
+    pub ambiguity_ratio: f64,
+    /// Readings with a larger uncertainty, in minor divisions, are `uncertain`.
+    pub max_ok_uncertainty_divisions: f64,
+    /// Use the ticks seen near the pointer to correct its value (the paper's last step).
+    pub use_ticks: bool,
+}
+
+impl Default for ReadOptions {
+    fn default() -> Self {
+        ReadOptions {
+            decode: DecodeLimits::default(),
+            circle: CircleOptions::default(),
+            template: TemplateOptions::default(),
+            pointer_step_deg: 0.5,
+            tick_step_deg: 0.1,
+            min_pointer_score: 0.35,
+            ambiguity_ratio: 0.8,
+            max_ok_uncertainty_divisions: 0.5,
+            use_ticks: true,
+        }
+    }
+}
+
+/// A reader for one gauge type: prepares its template once, then reads many images.
+pub struct Reader {
+    spec: GaugeSpec,
+    options: ReadOptions,
+    template: Option<PreparedTemplate>,
+    pointer_contrast: PointerContrast,
+    tick_contrast: PointerContrast,
+}
+
+impl Reader {
+    /// A reader for `spec`. Drawn and photo templates are prepared here.
+    pub fn new(spec: GaugeSpec, options: ReadOptions) -> Result<Reader, ReadError> {
+        let template = match spec.template {
+            Template::None => None,
+            _ => Some(PreparedTemplate::new(&spec, &options.template)?),
+        };
+        Ok(Reader {
+            pointer_contrast: PointerContrast::from_spec(&spec),
+            tick_contrast: PointerContrast::between(spec.face.tick_color, spec.face.color),
+            spec,
+            options,
+            template,
+        })
+    }
+
+    /// The gauge type read.
+    pub fn spec(&self) -> &GaugeSpec {
+        &self.spec
+    }
+
+    /// Reads an image file; a file that cannot be decoded gives an `unread` reading.
+    pub fn read_file(&self, path: &Path) -> Reading {
+        let start = Instant::now();
+        match load_rgb(path, &self.options.decode) {
+            Ok(image) => {
+                let decode_ms = ms_since(start);
+                let mut reading = self.read(&image);
+                reading
+                    .timings_ms
+                    .0
+                    .insert(0, ("decode".to_string(), decode_ms));
+                reading
+            }
+            Err(e) => {
+                let mut t = Timings::default();
+                t.push("decode", ms_since(start));
+                Reading::unread(&self.spec.unit, e.to_string(), t, Evidence::default())
+            }
+        }
+    }
+
+    /// Reads a decoded image of one gauge (a zoomed view).
+    pub fn read(&self, image: &RgbImage) -> Reading {
+        let mut t = Timings::default();
+        let mut ev = Evidence::default();
+        let unit = self.spec.unit.as_str();
+        let mut watch = Stopwatch::start();
+        let gray = gray_from_rgb(image);
+        let (w, h) = image.dimensions();
+        let mut circle_options = self.options.circle.clone();
+        // Dials fill most of a zoomed view; scale the radius range to the image.
+        let short = w.min(h) as f64;
+        circle_options.min_radius_px = circle_options.min_radius_px.min(short * 0.15);
+        circle_options.max_radius_px = circle_options
+            .max_radius_px
+            .max(short * 0.5)
+            .min(short * 0.75);
+        let circles = find_circles(&gray, &circle_options, 4);
+        watch.lap(&mut t, "dial");
+        let wide_colour_pointer = self.wide_colour_pointer();
+        let circle = match circles.first().copied() {
+            Some(c) => c,
+            // A wide coloured pointer's axis does not depend on the pivot's estimate, so a
+            // crop of one dial can be read with the dial assumed centred in it.
+            None if wide_colour_pointer && self.template.is_none() => {
+                ev.method = Some("centred-crop");
+                crate::dial::Circle {
+                    center_px: [w as f64 / 2.0, h as f64 / 2.0],
+                    radius_px: short * 0.46,
+                    support: 0.0,
+                    brighter_inside: true,
+                }
+            }
+            None => return Reading::unread(unit, "no dial found (no circle in the image)", t, ev),
+        };
+        ev.dial_circle_px = Some([circle.center_px[0], circle.center_px[1], circle.radius_px]);
+        let mut reasons: Vec<String> = Vec::new();
+
+        let map = match &self.template {
+            Some(template) => {
+                ev.method = Some("template");
+                match rectify_by_template(
+                    template,
+                    &gray,
+                    &circles,
+                    &self.options.template,
+                    &mut t,
+                    &mut ev,
+                ) {
+                    Ok(map) => map,
+                    Err(reason) => {
+                        // The design may differ from the template (a real gauge of the
+                        // type): fall back to the rim's geometry, and say so.
+                        ev.method = Some("rim-geometry (template failed)");
+                        reasons.push(format!("{reason}; read from the dial's rim instead"));
+                        let map = self.rectify_by_rim(&gray, &circle);
+                        watch.lap(&mut t, "rim");
+                        map
+                    }
+                }
+            }
+            None => {
+                if ev.method.is_none() {
+                    ev.method = Some("rim-geometry");
+                }
+                let map = self.rectify_by_rim(&gray, &circle);
+                watch.lap(&mut t, "rim");
+                map
+            }
+        };
+        watch.restart();
+        ev.image_from_face_mm = Some(map.image_from_face_mm.to_rows());
+        let center_px = map.image_from_face_mm.apply([0.0, 0.0]);
+
+        // Pointer.
+        let spec = &self.spec;
+        let p = &spec.pointer;
+        let found = if wide_colour_pointer {
+            self.find_pointer_blob(image, &map)
+        } else {
+            self.find_pointer_band(image, &map)
+        };
+        watch.lap(&mut t, "pointer");
+        let found = match found {
+            Ok(f) => f,
+            Err(reason) => return Reading::unread(unit, reason, t, ev),
+        };
+        ev.pointer_scores = Some([found.score, found.second_score]);
+        let angle = found.angle_deg;
+        let pointer_width_deg = found.width_deg;
+        let step = self.options.pointer_step_deg;
+        let (best_score, second, coarse) = (found.score, found.second_score, found.angle_deg);
+        // Scale lines near the pointer.
+        let mut scale_angle = angle;
+        let mut tick_sigma_deg = 0.0;
+        if self.options.use_ticks && self.template.is_some() {
+            let f = &spec.face;
+            let r_outer = f.scale_radius * spec.dial_diameter_mm / 2.0;
+            let len = f.minor_tick_mm;
+            let tick_rows = 8;
+            let tick_radii: Vec<f64> = (0..tick_rows)
+                .map(|i| r_outer - len * (0.15 + 0.7 * i as f64 / (tick_rows - 1) as f64))
+                .collect();
+            let div_deg =
+                spec.sweep_deg() / ((spec.scale.max - spec.scale.min) / spec.scale.minor_division);
+            let span = div_deg * 4.0;
+            let tstep = self.options.tick_step_deg.min(div_deg / 8.0);
+            let tcols = (2.0 * span / tstep).round() as usize;
+            let tick_polar = sample_polar(image, &map, angle - span, tstep, tcols, &tick_radii);
+            let tick_width_deg = (f.minor_tick_width_mm / r_outer).to_degrees();
+            let bg = (tick_width_deg * 3.0).max(div_deg * 0.4).min(div_deg * 0.8);
+            let detected = detect_ticks(&tick_polar, self.tick_contrast, bg);
+            let fit = match_ticks(spec, &detected, 0.35);
+            let corr = correct_with_ticks(
+                spec,
+                &fit,
+                angle,
+                pointer_width_deg.max(tick_width_deg) * 1.5,
+                3.5,
+            );
+            ev.ticks = Some([detected.len(), corr.ticks_used]);
+            if corr.ticks_used >= 2 && wrap_deg(corr.scale_angle_deg - angle).abs() < div_deg * 0.6
+            {
+                scale_angle = corr.scale_angle_deg;
+                tick_sigma_deg = corr.residual_deg / (corr.ticks_used as f64).sqrt();
+            }
+            watch.lap(&mut t, "scale");
+        }
+
+        // Value, uncertainty, status.
+        let value = match spec.value_from_angle(scale_angle) {
+            Some(v) => v,
+            None => {
+                // Just past an end stop reads as that end, with doubt.
+                let to_start = wrap_deg(scale_angle - spec.start_angle_deg()).abs();
+                let to_end = wrap_deg(scale_angle - spec.end_angle_deg()).abs();
+                if to_start.min(to_end) < 6.0 {
+                    reasons.push("pointer rests beyond the end of the scale".into());
+                    if to_start < to_end {
+                        spec.scale.min
+                    } else {
+                        spec.scale.max
+                    }
+                } else {
+                    return Reading::unread(
+                        unit,
+                        format!("pointer at {scale_angle:.1} deg lies outside the scale"),
+                        t,
+                        ev,
+                    );
+                }
+            }
+        };
+        let slope = value_per_degree(spec, scale_angle);
+        let homography_sigma_deg = ev
+            .homography_rms_px
+            .map(|rms| {
+                let px_per_mm = self.template.as_ref().map(|t| t.px_per_mm).unwrap_or(1.0);
+                let inliers = ev.homography_inliers.map(|i| i[1]).unwrap_or(4).max(4) as f64;
+                (rms / px_per_mm / (p.length_mm * 0.6) / (inliers / 4.0).sqrt()).to_degrees()
+            })
+            .unwrap_or(0.0);
+        // Without a homography the rim's ellipse leaves the roll and the pivot less certain.
+        let geometry_sigma_deg: f64 = if self.template.is_none() { 0.5 } else { 0.0 };
+        let sigma_deg = (found.sigma_deg.powi(2)
+            + tick_sigma_deg.powi(2)
+            + homography_sigma_deg.powi(2)
+            + geometry_sigma_deg.powi(2)
+            + (step * 0.05).powi(2))
+        .sqrt();
+        let uncertainty = sigma_deg * slope;
+        if second >= self.options.ambiguity_ratio * best_score {
+            let other = found.second_angle_deg.unwrap_or(f64::NAN);
+            reasons.push(format!(
+                "two pointer candidates, at {:.1} and {:.1} deg",
+                wrap_deg(coarse),
+                wrap_deg(other)
+            ));
+        }
+        let max_ok = self.options.max_ok_uncertainty_divisions * spec.scale.minor_division;
+        if uncertainty > max_ok {
+            reasons.push(format!(
+                "uncertainty {uncertainty:.3} {unit} exceeds {max_ok:.3} {unit}"
+            ));
+        }
+        watch.lap(&mut t, "value");
+        Reading {
+            status: if reasons.is_empty() {
+                Status::Ok
+            } else {
+                Status::Uncertain
+            },
+            value: Some(value),
+            unit: unit.to_string(),
+            uncertainty: Some(uncertainty),
+            reason: if reasons.is_empty() {
+                None
+            } else {
+                Some(reasons.join("; "))
+            },
+            pointer_angle_deg: Some(wrap_deg(angle)),
+            center_px,
+            timings_ms: t,
+            evidence: ev,
+        }
+    }
+
+    /// Whether the pointer is a wide coloured wedge or teardrop, found as a blob.
+    fn wide_colour_pointer(&self) -> bool {
+        let p = &self.spec.pointer;
+        matches!(self.pointer_contrast, PointerContrast::Chroma { .. })
+            && p.width_mm > 0.3 * p.length_mm
+    }
+
+    /// A wide coloured pointer: the principal axis of its blob over the dial.
+    fn find_pointer_blob(
+        &self,
+        image: &RgbImage,
+        map: &FaceToImage,
+    ) -> Result<PointerFound, String> {
+        let PointerContrast::Chroma { direction } = self.pointer_contrast else {
+            return Err("pointer not found (the blob method needs a coloured pointer)".into());
+        };
+        let r = self.spec.dial_diameter_mm / 2.0;
+        let n = 72;
+        let cell = 2.0 * r / n as f64;
+        let mut pts = Vec::with_capacity(n * n);
+        for j in 0..n {
+            for i in 0..n {
+                let x = -r + (i as f64 + 0.5) * cell;
+                let y = -r + (j as f64 + 0.5) * cell;
+                if x.hypot(y) > r * 0.92 {
+                    continue;
+                }
+                let like = map
+                    .image_from_face_mm
+                    .apply([x, y])
+                    .and_then(|q| crate::polar::bilinear_rgb(image, q))
+                    .map(|px| crate::pointer::chroma_likeness(px, direction))
+                    .unwrap_or(0.0);
+                pts.push((x, y, like));
+            }
+        }
+        let blob = crate::pointer::blob_axis(&pts, 0.5, cell * cell)
+            .ok_or("pointer not found (no pointer-coloured area on the dial)")?;
+        let p = &self.spec.pointer;
+        // The blob should be about the pointer's size: far smaller or larger is something else.
+        let expected_mm2 = p.length_mm * p.width_mm * 0.5
+            + std::f64::consts::PI * (p.hub_diameter_mm / 2.0).powi(2);
+        if blob.area_mm2 < expected_mm2 * 0.25 || blob.area_mm2 > expected_mm2 * 4.0 {
+            return Err(format!(
+                "pointer not found (the coloured area is {:.0} % of the pointer's)",
+                blob.area_mm2 / expected_mm2 * 100.0
+            ));
+        }
+        if blob.elongation < 1.15 {
+            return Err("pointer not found (the coloured area has no clear axis)".into());
+        }
+        Ok(PointerFound {
+            angle_deg: blob.angle_deg,
+            sigma_deg: blob.angle_sigma_deg,
+            score: 1.0,
+            second_score: 0.0,
+            second_angle_deg: None,
+            width_deg: (p.width_mm / (p.length_mm * 0.6)).to_degrees(),
+        })
+    }
+
+    /// A needle or narrow pointer: the pivot-constrained Hough of its likeness, then the
+    /// least-squares axis.
+    fn find_pointer_band(
+        &self,
+        image: &RgbImage,
+        map: &FaceToImage,
+    ) -> Result<PointerFound, String> {
+        let spec = &self.spec;
+        let p = &spec.pointer;
+        let r_in = (p.hub_diameter_mm * 0.5 * 1.2)
+            .max(p.length_mm * 0.3)
+            .max(p.tail_mm * 1.1);
+        let r_out = p.length_mm * 0.88;
+        let r_in = r_in.min(r_out * 0.7);
+        let rows = 24;
+        let radii: Vec<f64> = (0..rows)
+            .map(|i| r_in + (r_out - r_in) * i as f64 / (rows - 1) as f64)
+            .collect();
+        let step = self.options.pointer_step_deg;
+        let columns = (360.0 / step).round() as usize;
+        let polar = sample_polar(image, map, 0.0, step, columns, &radii);
+        // Background window: a few pointer widths of arc at mid-band.
+        let mid = (r_in + r_out) / 2.0;
+        let pointer_width_deg = (p.width_mm.max(0.3) / mid).to_degrees();
+        let background_deg = (pointer_width_deg * 3.0 + (1.0 / mid).to_degrees() * 2.0).max(3.0);
+        let like = likeness(&polar, self.pointer_contrast, background_deg);
+        let scores = column_scores(&like, rows, columns, 0.3);
+        let separation = ((pointer_width_deg * 4.0).max(6.0) / step).round() as usize;
+        let candidates = peaks(&scores, separation, true, 2);
+        let Some(&(best_col, best_score)) = candidates.first() else {
+            return Err("pointer not found".into());
+        };
+        let second = candidates.get(1).copied();
+        if best_score < self.options.min_pointer_score {
+            return Err(format!(
+                "pointer not found (best candidate covers {:.0} % of its length)",
+                best_score * 100.0
+            ));
+        }
+        let coarse = polar.angle_deg(best_col);
+        // A strip a pointer width and a sample to either side of the coarse ray.
+        let half_width_mm = p.width_mm.max(0.3) + mid * step.to_radians();
+        let axis = fit_axis(&polar, &like, coarse, half_width_mm, 0.3)
+            .ok_or("pointer not found (too few pointer pixels to fit its axis)")?;
+        let pivot_tolerance_mm = (p.width_mm * 2.0).max(spec.dial_diameter_mm * 0.03);
+        if axis.pivot_offset_mm > pivot_tolerance_mm {
+            return Err(format!(
+                "pointer line misses the pivot by {:.1} mm",
+                axis.pivot_offset_mm
+            ));
+        }
+        Ok(PointerFound {
+            angle_deg: axis.angle_deg,
+            sigma_deg: axis.angle_sigma_deg,
+            score: best_score,
+            second_score: second.map(|c| c.1).unwrap_or(0.0),
+            second_angle_deg: second.map(|c| polar.angle_deg(c.0)),
+            width_deg: pointer_width_deg,
+        })
+    }
+
+    /// Front view from the dial's rim: the ellipse a circle makes when seen at an angle,
+    /// undone by the affine map that turns it back into the dial's circle (roll assumed 0).
+    fn rectify_by_rim(
+        &self,
+        gray: &crate::gray::GrayF32,
+        circle: &crate::dial::Circle,
+    ) -> FaceToImage {
+        let radius_mm = self.spec.dial_diameter_mm / 2.0;
+        let rim = rim_points(gray, circle, &RimOptions::default());
+        let ellipse = fit_ellipse(&rim).filter(|e| {
+            let ratio = e.semi_minor_px / e.semi_major_px;
+            let shift =
+                (e.center_px[0] - circle.center_px[0]).hypot(e.center_px[1] - circle.center_px[1]);
+            ratio > 0.6
+                && shift < circle.radius_px * 0.2
+                && (e.semi_major_px / circle.radius_px - 1.0).abs() < 0.25
+        });
+        let (c, a, b, phi) = match ellipse {
+            Some(e) => (e.center_px, e.semi_major_px, e.semi_minor_px, e.angle_rad),
+            None => (circle.center_px, circle.radius_px, circle.radius_px, 0.0),
+        };
+        // image = c + R(phi) diag(a, b) R(-phi) * (face_mm / radius_mm)
+        let (s, co) = phi.sin_cos();
+        let r = nalgebra::Matrix2::new(co, -s, s, co);
+        let m = r * nalgebra::Matrix2::new(a / radius_mm, 0.0, 0.0, b / radius_mm) * r.transpose();
+        let h = nalgebra::Matrix3::new(
+            m[(0, 0)],
+            m[(0, 1)],
+            c[0],
+            m[(1, 0)],
+            m[(1, 1)],
+            c[1],
+            0.0,
+            0.0,
+            1.0,
+        );
+        FaceToImage {
+            image_from_face_mm: Homography(h),
+        }
+    }
+}
+
+/// A pointer direction with its evidence.
+struct PointerFound {
+    angle_deg: f64,
+    sigma_deg: f64,
+    score: f64,
+    second_score: f64,
+    second_angle_deg: Option<f64>,
+    /// Apparent angular width of the pointer, degrees.
+    width_deg: f64,
+}
+
+/// Change of value per degree of pointer travel at `angle_deg`, in the gauge's unit.
+fn value_per_degree(spec: &GaugeSpec, angle_deg: f64) -> f64 {
+    let d = 0.5;
+    match (
+        spec.value_from_angle(angle_deg - d),
+        spec.value_from_angle(angle_deg + d),
+    ) {
+        (Some(a), Some(b)) if (b - a).abs() < (spec.scale.max - spec.scale.min) / 2.0 => {
+            (b - a).abs() / (2.0 * d)
+        }
+        _ => (spec.scale.max - spec.scale.min) / spec.sweep_deg(),
+    }
+}
+
+/// Times consecutive stages.
+struct Stopwatch {
+    last: Instant,
+}
+
+impl Stopwatch {
+    fn start() -> Stopwatch {
+        Stopwatch {
+            last: Instant::now(),
+        }
+    }
+
+    fn restart(&mut self) {
+        self.last = Instant::now();
+    }
+
+    /// Records the time since the last lap as `stage`.
+    fn lap(&mut self, t: &mut Timings, stage: &str) {
+        t.push(stage, ms_since(self.last));
+        self.last = Instant::now();
+    }
+}
+
+fn ms_since(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1000.0
+}

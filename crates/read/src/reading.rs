@@ -1,0 +1,121 @@
+//! What a reading is: a value with its uncertainty and status, or an honest "unread" with
+//! the reason, plus the evidence a person needs to check it.
+
+use serde::{Serialize, Serializer};
+
+/// How far a reading can be trusted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Status {
+    /// Read, with an uncertainty within the acceptable bound.
+    Ok,
+    /// A value was found but something casts doubt on it (see `reason`).
+    Uncertain,
+    /// No value: the gauge could not be read (see `reason`).
+    Unread,
+}
+
+/// Elapsed time per stage, in the order the stages ran, milliseconds.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Timings(pub Vec<(String, f64)>);
+
+impl Timings {
+    /// Adds a stage's time.
+    pub fn push(&mut self, stage: &str, ms: f64) {
+        self.0.push((stage.to_string(), ms));
+    }
+
+    /// Sum of all stages, milliseconds.
+    pub fn total_ms(&self) -> f64 {
+        self.0.iter().map(|(_, ms)| ms).sum()
+    }
+
+    /// The time of one stage.
+    pub fn get(&self, stage: &str) -> Option<f64> {
+        self.0.iter().find(|(s, _)| s == stage).map(|(_, ms)| *ms)
+    }
+}
+
+impl Serialize for Timings {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeMap;
+        let mut map = s.serialize_map(Some(self.0.len() + 1))?;
+        for (stage, ms) in &self.0 {
+            map.serialize_entry(stage, &round3(*ms))?;
+        }
+        map.serialize_entry("total", &round3(self.total_ms()))?;
+        map.end()
+    }
+}
+
+fn round3(x: f64) -> f64 {
+    (x * 1000.0).round() / 1000.0
+}
+
+/// Evidence behind a reading, for annotation and diagnosis.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct Evidence {
+    /// Dial circle found: centre and radius, pixels.
+    pub dial_circle_px: Option<[f64; 3]>,
+    /// Template match score (zero-mean NCC) and scale, when a template was used.
+    pub template_score: Option<f64>,
+    /// Feature matches and RANSAC inliers of the homography, when one was estimated.
+    pub homography_inliers: Option<[usize; 2]>,
+    /// RMS reprojection error of the homography's inliers, template pixels.
+    pub homography_rms_px: Option<f64>,
+    /// Homography from front-view face millimetres (x right, y down from the pivot) to
+    /// image pixels, rows.
+    pub image_from_face_mm: Option<[[f64; 3]; 3]>,
+    /// Pointer score (share of its length that looks like pointer) of the best and the
+    /// second-best candidates.
+    pub pointer_scores: Option<[f64; 2]>,
+    /// Ticks detected, and matched to the scale near the pointer.
+    pub ticks: Option<[usize; 2]>,
+    /// How the dial was put into its front view.
+    pub method: Option<&'static str>,
+}
+
+/// A reading of one gauge in one image.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Reading {
+    /// Trust.
+    pub status: Status,
+    /// The value in the gauge's unit; `None` when unread.
+    pub value: Option<f64>,
+    /// The gauge's unit.
+    pub unit: String,
+    /// One standard deviation of the value, in the gauge's unit.
+    pub uncertainty: Option<f64>,
+    /// Why the reading is not `ok`; `None` when it is.
+    pub reason: Option<String>,
+    /// Pointer angle on the dial, degrees clockwise from 12 o'clock.
+    pub pointer_angle_deg: Option<f64>,
+    /// Image position of the pointer's pivot, pixels.
+    pub center_px: Option<[f64; 2]>,
+    /// Time per stage, milliseconds, with the total.
+    pub timings_ms: Timings,
+    /// What the reading rests on.
+    pub evidence: Evidence,
+}
+
+impl Reading {
+    /// An unread result with its reason.
+    pub fn unread(
+        unit: &str,
+        reason: impl Into<String>,
+        timings_ms: Timings,
+        evidence: Evidence,
+    ) -> Reading {
+        Reading {
+            status: Status::Unread,
+            value: None,
+            unit: unit.to_string(),
+            uncertainty: None,
+            reason: Some(reason.into()),
+            pointer_angle_deg: None,
+            center_px: None,
+            timings_ms,
+            evidence,
+        }
+    }
+}

@@ -1,0 +1,212 @@
+//! From pointer angle to value, through the scale lines actually seen (the paper's last
+//! step): the tick band is unwrapped, binarised, thinned, and each tick located by its
+//! column of skeleton pixels. The pointer's value is then interpolated between the ticks
+//! seen on either side of it, which absorbs small errors of the homography or pivot that a
+//! purely geometric value-from-angle would carry.
+
+use gaugebot_gauge::GaugeSpec;
+
+use crate::pointer::{PointerContrast, likeness, wrap_deg};
+use crate::polar::PolarImage;
+use crate::thin::{BinaryImage, zhang_suen};
+
+/// Ticks found in the unwrapped tick band.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TickFit {
+    /// Angles of the detected ticks, degrees, sorted.
+    pub detected_deg: Vec<f64>,
+    /// `(expected, detected)` angle pairs matched to the spec's minor ticks.
+    pub matched: Vec<(f64, f64)>,
+}
+
+/// Locates tick marks in `polar`, which samples the tick band.
+pub fn detect_ticks(
+    polar: &PolarImage,
+    contrast: PointerContrast,
+    background_deg: f64,
+) -> Vec<f64> {
+    let like = likeness(polar, contrast, background_deg);
+    let binary = BinaryImage {
+        width: polar.columns,
+        height: polar.rows(),
+        pixels: like.iter().map(|&v| v > 0.45).collect(),
+    };
+    let skeleton = zhang_suen(&binary);
+    let counts = skeleton.column_counts();
+    let need = (polar.rows() as f64 * 0.45).ceil() as usize;
+    let mut ticks = Vec::new();
+    let mut c = 0;
+    while c < counts.len() {
+        if counts[c] >= need {
+            let start = c;
+            let mut weight = 0.0;
+            let mut sum = 0.0;
+            while c < counts.len() && counts[c] >= need.saturating_sub(1).max(1) {
+                weight += counts[c] as f64;
+                sum += counts[c] as f64 * c as f64;
+                c += 1;
+            }
+            // A tick is narrow: a long run of columns is an arc or band, not a tick.
+            if c - start <= 8 {
+                ticks.push(polar.angle_deg(sum / weight));
+            }
+        } else {
+            c += 1;
+        }
+    }
+    ticks
+}
+
+/// Matches detected ticks to the spec's minor ticks: each expected tick takes the nearest
+/// detected one within `tolerance` of a division.
+pub fn match_ticks(spec: &GaugeSpec, detected: &[f64], tolerance: f64) -> TickFit {
+    let mut matched = Vec::new();
+    for v in spec.minor_tick_values() {
+        let Some(expected) = spec.angle_from_value(v) else {
+            continue;
+        };
+        let step = division_deg(spec, v);
+        if let Some(&d) = detected.iter().min_by(|a, b| {
+            wrap_deg(**a - expected)
+                .abs()
+                .total_cmp(&wrap_deg(**b - expected).abs())
+        }) && wrap_deg(d - expected).abs() <= tolerance * step
+        {
+            matched.push((expected, expected + wrap_deg(d - expected)));
+        }
+    }
+    TickFit {
+        detected_deg: detected.to_vec(),
+        matched,
+    }
+}
+
+/// Angle of one minor division near value `v`, degrees (positive).
+fn division_deg(spec: &GaugeSpec, v: f64) -> f64 {
+    let d = spec.scale.minor_division;
+    let lo = spec.angle_from_value((v - d).max(spec.scale.min));
+    let hi = spec.angle_from_value((v + d).min(spec.scale.max));
+    match (lo, hi) {
+        (Some(a), Some(b)) => ((b - a).abs()
+            / if v - d < spec.scale.min || v + d > spec.scale.max {
+                1.0
+            } else {
+                2.0
+            })
+        .max(1e-6),
+        _ => spec.sweep_deg() / ((spec.scale.max - spec.scale.min) / d),
+    }
+}
+
+/// The pointer's angle in the scale's own terms: corrected by the ticks seen near it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ScaleCorrection {
+    /// Angle on the spec's scale equivalent to the pointer's, degrees.
+    pub scale_angle_deg: f64,
+    /// Ticks used for the correction.
+    pub ticks_used: usize,
+    /// RMS residual of the ticks about the local fit, degrees.
+    pub residual_deg: f64,
+}
+
+/// Corrects `pointer_deg` with the matched ticks within `window_divisions` of it: a local
+/// fit `detected = a + b * expected` (only an offset when the ticks are on one side), then
+/// the pointer's expected-equivalent angle. Ticks under the pointer itself (within
+/// `pointer_halfwidth_deg`) are skipped, since the pointer hides or mimics them.
+pub fn correct_with_ticks(
+    spec: &GaugeSpec,
+    fit: &TickFit,
+    pointer_deg: f64,
+    pointer_halfwidth_deg: f64,
+    window_divisions: f64,
+) -> ScaleCorrection {
+    let step = spec.sweep_deg() / ((spec.scale.max - spec.scale.min) / spec.scale.minor_division);
+    let near: Vec<(f64, f64)> = fit
+        .matched
+        .iter()
+        .copied()
+        .filter(|&(e, d)| {
+            let off = wrap_deg(d - pointer_deg).abs();
+            off > pointer_halfwidth_deg
+                && wrap_deg(e - pointer_deg).abs() <= window_divisions * step
+        })
+        .collect();
+    let uncorrected = ScaleCorrection {
+        scale_angle_deg: pointer_deg,
+        ticks_used: 0,
+        residual_deg: 0.0,
+    };
+    if near.is_empty() {
+        return uncorrected;
+    }
+    // Expected and detected relative to the pointer, so wrap-around does not matter.
+    let e: Vec<f64> = near.iter().map(|p| wrap_deg(p.0 - pointer_deg)).collect();
+    let d: Vec<f64> = near.iter().map(|p| wrap_deg(p.1 - pointer_deg)).collect();
+    let n = e.len() as f64;
+    let both_sides = e.iter().any(|&x| x < 0.0) && e.iter().any(|&x| x > 0.0);
+    let (a, b) = if both_sides && near.len() >= 3 {
+        let me = e.iter().sum::<f64>() / n;
+        let md = d.iter().sum::<f64>() / n;
+        let see: f64 = e.iter().map(|x| (x - me).powi(2)).sum();
+        let sed: f64 = e.iter().zip(&d).map(|(x, y)| (x - me) * (y - md)).sum();
+        let b = if see > 1e-9 {
+            (sed / see).clamp(0.8, 1.25)
+        } else {
+            1.0
+        };
+        (md - b * me, b)
+    } else {
+        let offset = d.iter().zip(&e).map(|(y, x)| y - x).sum::<f64>() / n;
+        (offset, 1.0)
+    };
+    let residual = (e
+        .iter()
+        .zip(&d)
+        .map(|(x, y)| (y - (a + b * x)).powi(2))
+        .sum::<f64>()
+        / n)
+        .sqrt();
+    // The pointer sits at 0 in these relative terms: detected 0 = a + b * expected.
+    ScaleCorrection {
+        scale_angle_deg: pointer_deg + (0.0 - a) / b,
+        ticks_used: near.len(),
+        residual_deg: residual,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec() -> GaugeSpec {
+        gaugebot_gauge::builtin("paper-type3").unwrap()
+    }
+
+    #[test]
+    fn a_rotated_scale_is_corrected_by_its_ticks() {
+        let spec = spec();
+        // Every tick seen 0.8 deg clockwise of where the spec puts it (a small rotation).
+        let detected: Vec<f64> = spec
+            .minor_tick_values()
+            .iter()
+            .map(|&v| spec.angle_from_value(v).unwrap() + 0.8)
+            .collect();
+        let fit = match_ticks(&spec, &detected, 0.4);
+        assert_eq!(fit.matched.len(), 51);
+        let true_value = 4.3;
+        let pointer = spec.angle_from_value(true_value).unwrap() + 0.8;
+        let c = correct_with_ticks(&spec, &fit, pointer, 0.5, 3.0);
+        let v = spec.value_from_angle(c.scale_angle_deg).unwrap();
+        assert!((v - true_value).abs() < 1e-9, "{v}");
+        assert!(c.ticks_used >= 4);
+    }
+
+    #[test]
+    fn no_ticks_means_no_correction() {
+        let spec = spec();
+        let fit = match_ticks(&spec, &[], 0.4);
+        let c = correct_with_ticks(&spec, &fit, 12.0, 0.5, 3.0);
+        assert_eq!(c.scale_angle_deg, 12.0);
+        assert_eq!(c.ticks_used, 0);
+    }
+}

@@ -1,0 +1,277 @@
+//! The paper's scale-region search and pointer reconstruction frame: the gauge type's
+//! front-view colour template is found in the image by multi-scale zero-mean NCC around the
+//! dial circle, then mapped onto the image exactly by a feature-matched RANSAC homography.
+//! The result is the map from front-view millimetres to image pixels that the pointer and
+//! scale stages sample through.
+
+use gaugebot_gauge::GaugeSpec;
+use gaugebot_gauge::face::{TemplateKind, render_template};
+use gaugebot_gauge::spec::Template;
+use gaugebot_geometry::Homography;
+use image::{GrayImage, ImageBuffer, Luma, RgbaImage};
+
+use crate::dial::Circle;
+use crate::error::ReadError;
+use crate::features::{HomographyOptions, TemplateFeatures, estimate_image_from_template_features};
+use crate::filter::resize;
+use crate::gray::GrayF32;
+use crate::ncc::{NccOptions, match_template};
+use crate::polar::FaceToImage;
+use crate::reading::{Evidence, Timings};
+
+/// Settings of the template stages.
+#[derive(Debug, Clone)]
+pub struct TemplateOptions {
+    /// Side of the prepared front-view template, pixels.
+    pub template_size_px: u32,
+    /// Dial radius at which the coarse NCC search runs, pixels (the image and template are
+    /// shrunk to it; the homography then works at full resolution).
+    pub ncc_dial_radius_px: f64,
+    /// NCC settings (scales, stride).
+    pub ncc: NccOptions,
+    /// A template match scoring less is too weak to trust.
+    pub min_ncc_score: f64,
+    /// Feature and RANSAC settings.
+    pub homography: HomographyOptions,
+    /// The homography may move the dial's points at most this share of its radius away from
+    /// where the template match put them.
+    pub max_disagreement: f64,
+}
+
+impl Default for TemplateOptions {
+    fn default() -> Self {
+        TemplateOptions {
+            template_size_px: 384,
+            ncc_dial_radius_px: 48.0,
+            ncc: NccOptions::default(),
+            min_ncc_score: 0.3,
+            homography: HomographyOptions::default(),
+            max_disagreement: 0.25,
+        }
+    }
+}
+
+/// A gauge type's template, prepared once for many readings.
+pub struct PreparedTemplate {
+    /// Grey front view, the pivot at its centre.
+    pub gray: GrayF32,
+    /// Pixels that belong to the gauge (255) in the front view.
+    pub mask: GrayImage,
+    /// Template pixels per dial millimetre.
+    pub px_per_mm: f64,
+    /// Dial radius in the template, pixels.
+    pub dial_radius_px: f64,
+    /// Keypoints and descriptors of the template.
+    pub features: TemplateFeatures,
+}
+
+impl PreparedTemplate {
+    /// Prepares the colour template of `spec`: drawn from the spec, or from the user's photo.
+    pub fn new(spec: &GaugeSpec, options: &TemplateOptions) -> Result<PreparedTemplate, ReadError> {
+        let size = options.template_size_px;
+        let frame = spec.face_frame(size);
+        let rgba = match &spec.template {
+            Template::Drawn => render_template(spec, TemplateKind::Color, size)?,
+            Template::Photo {
+                path,
+                pivot_px,
+                dial_radius_px,
+            } => photo_template(spec, path, *pivot_px, *dial_radius_px, size)?,
+            Template::None => {
+                return Err(ReadError::Gauge(gaugebot_gauge::GaugeError::NoTemplate {
+                    gauge: spec.name.clone(),
+                    reason: "its template kind is \"none\"".into(),
+                }));
+            }
+        };
+        let gray: GrayF32 = ImageBuffer::from_fn(size, size, |x, y| {
+            let p = rgba.get_pixel(x, y);
+            // Composite onto mid grey: outside the housing carries no information.
+            let a = p[3] as f32 / 255.0;
+            let l = (0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32) / 255.0;
+            Luma([l * a + 0.5 * (1.0 - a)])
+        });
+        let mask: GrayImage = ImageBuffer::from_fn(size, size, |x, y| {
+            Luma([if rgba.get_pixel(x, y)[3] > 128 {
+                255
+            } else {
+                0
+            }])
+        });
+        let features = TemplateFeatures::new(&gray, Some(&mask), &options.homography);
+        Ok(PreparedTemplate {
+            gray,
+            mask,
+            px_per_mm: frame.px_per_mm,
+            dial_radius_px: frame.dial_radius_px(spec),
+            features,
+        })
+    }
+
+    /// Homography from face millimetres to template pixels.
+    pub fn template_from_face_mm(&self) -> Homography {
+        let c = self.gray.width() as f64 / 2.0;
+        Homography::translation(c, c).compose(&Homography::scaling(self.px_per_mm, self.px_per_mm))
+    }
+}
+
+/// A template from a user's front-view photo: scaled and shifted so that the pivot is at
+/// the centre and the dial has the spec's size in the face frame.
+fn photo_template(
+    spec: &GaugeSpec,
+    path: &std::path::Path,
+    pivot_px: [f64; 2],
+    dial_radius_px: f64,
+    size: u32,
+) -> Result<RgbaImage, ReadError> {
+    let photo =
+        crate::decode::load_rgb(path, &crate::decode::DecodeLimits::default()).map_err(|e| {
+            ReadError::Gauge(gaugebot_gauge::GaugeError::TemplatePhoto {
+                path: path.to_path_buf(),
+                message: e.to_string(),
+            })
+        })?;
+    let frame = spec.face_frame(size);
+    let k = dial_radius_px / frame.dial_radius_px(spec);
+    let housing_r = size as f64 / 2.0;
+    let c = size as f64 / 2.0;
+    Ok(ImageBuffer::from_fn(size, size, |x, y| {
+        let dx = x as f64 + 0.5 - c;
+        let dy = y as f64 + 0.5 - c;
+        if dx.hypot(dy) > housing_r {
+            return image::Rgba([0, 0, 0, 0]);
+        }
+        let p = [pivot_px[0] + dx * k, pivot_px[1] + dy * k];
+        match crate::polar::bilinear_rgb(&photo, p) {
+            Some(rgb) => image::Rgba([
+                (rgb[0] * 255.0) as u8,
+                (rgb[1] * 255.0) as u8,
+                (rgb[2] * 255.0) as u8,
+                255,
+            ]),
+            None => image::Rgba([0, 0, 0, 0]),
+        }
+    }))
+}
+
+/// Finds the template in `gray` near the dial `circles` and returns the face-to-image map,
+/// or the reason it could not.
+pub fn rectify_by_template(
+    template: &PreparedTemplate,
+    gray: &GrayF32,
+    circles: &[Circle],
+    options: &TemplateOptions,
+    timings: &mut Timings,
+    evidence: &mut Evidence,
+) -> Result<FaceToImage, String> {
+    let mut clock = std::time::Instant::now();
+    let circle = circles.first().ok_or("no dial found")?;
+    let (w, h) = gray.dimensions();
+    // Nominal scale: the circle is the dial's edge (the bezel's is within the NCC's range).
+    let s0 = circle.radius_px / template.dial_radius_px;
+    let k = (options.ncc_dial_radius_px / circle.radius_px).min(1.0);
+    let t_side = template.gray.width() as f64;
+    let half = t_side * s0 * 1.25 * 0.5 * 1.2;
+    let x0 = (circle.center_px[0] - half).max(0.0).floor();
+    let y0 = (circle.center_px[1] - half).max(0.0).floor();
+    let x1 = (circle.center_px[0] + half).min(w as f64).ceil();
+    let y1 = (circle.center_px[1] + half).min(h as f64).ceil();
+    if x1 - x0 < 8.0 || y1 - y0 < 8.0 {
+        return Err("no dial found (circle outside the image)".into());
+    }
+    let crop = image::imageops::crop_imm(
+        gray,
+        x0 as u32,
+        y0 as u32,
+        (x1 - x0) as u32,
+        (y1 - y0) as u32,
+    )
+    .to_image();
+    let small = resize(&crop, k);
+    let t_scale = s0 * k;
+    let small_template = resize(&template.gray, t_scale);
+    let small_mask = resize_mask(
+        &template.mask,
+        small_template.width(),
+        small_template.height(),
+    );
+    let found = match_template(&small, &small_template, Some(&small_mask), &options.ncc);
+    timings.push("match", clock.elapsed().as_secs_f64() * 1000.0);
+    clock = std::time::Instant::now();
+    let Some(m) = found else {
+        return Err(
+            "template match too weak (the template does not fit in the dial region)".into(),
+        );
+    };
+    evidence.template_score = Some(m.score);
+    if m.score < options.min_ncc_score {
+        return Err(format!("template match too weak (NCC {:.2})", m.score));
+    }
+    // Template pixel -> image pixel by the match: a similarity.
+    let scale = t_scale * m.scale / k;
+    let origin = [x0 + m.x_px / k, y0 + m.y_px / k];
+    let by_match =
+        Homography::translation(origin[0], origin[1]).compose(&Homography::scaling(scale, scale));
+
+    // Homography at the template's resolution: cut the matched window (with a margin) out of
+    // the image and scale it so the template and image features have the same size.
+    let margin = t_side * 0.12;
+    let wx0 = (origin[0] - margin * scale).max(0.0).floor();
+    let wy0 = (origin[1] - margin * scale).max(0.0).floor();
+    let wx1 = (origin[0] + (t_side + margin) * scale).min(w as f64).ceil();
+    let wy1 = (origin[1] + (t_side + margin) * scale).min(h as f64).ceil();
+    let window = image::imageops::crop_imm(
+        gray,
+        wx0 as u32,
+        wy0 as u32,
+        (wx1 - wx0) as u32,
+        (wy1 - wy0) as u32,
+    )
+    .to_image();
+    let window = resize(&window, 1.0 / scale);
+    let fit =
+        estimate_image_from_template_features(&template.features, &window, &options.homography);
+    timings.push("homography", clock.elapsed().as_secs_f64() * 1000.0);
+    let Some(fit) = fit else {
+        return Err("homography: too few feature inliers".into());
+    };
+    evidence.homography_inliers = Some([fit.matches, fit.inliers]);
+    evidence.homography_rms_px = Some(fit.rms_px);
+    let image_from_window =
+        Homography::translation(wx0, wy0).compose(&Homography::scaling(scale, scale));
+    let image_from_template = image_from_window.compose(&fit.image_from_template);
+    // The homography must agree with the match on where the dial is.
+    let c = t_side / 2.0;
+    let r = template.dial_radius_px;
+    let mut worst: f64 = 0.0;
+    for i in 0..9 {
+        let p = if i == 8 {
+            [c, c]
+        } else {
+            let a = i as f64 * std::f64::consts::FRAC_PI_4;
+            [c + r * a.cos(), c + r * a.sin()]
+        };
+        let (Some(a), Some(b)) = (image_from_template.apply(p), by_match.apply(p)) else {
+            return Err("homography degenerate (maps the dial to infinity)".into());
+        };
+        worst = worst.max((a[0] - b[0]).hypot(a[1] - b[1]));
+    }
+    if worst > options.max_disagreement * r * scale {
+        return Err(format!(
+            "homography degenerate (moves the dial {worst:.0} px from the template match)"
+        ));
+    }
+    Ok(FaceToImage {
+        image_from_face_mm: image_from_template.compose(&template.template_from_face_mm()),
+    })
+}
+
+/// Nearest-neighbour resize of a mask to `w x h`.
+fn resize_mask(mask: &GrayImage, w: u32, h: u32) -> GrayImage {
+    let (mw, mh) = mask.dimensions();
+    ImageBuffer::from_fn(w, h, |x, y| {
+        let sx = ((x as f64 + 0.5) * mw as f64 / w as f64) as u32;
+        let sy = ((y as f64 + 0.5) * mh as f64 / h as f64) as u32;
+        *mask.get_pixel(sx.min(mw - 1), sy.min(mh - 1))
+    })
+}

@@ -1,0 +1,105 @@
+//! Accuracy bounds on fixed seeded simulator sets and on the real photos. The margins sit
+//! just outside what the reader achieves today, so a regression breaks them.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly on bad fixtures
+
+use std::path::Path;
+
+use gaugebot_read::{ReadOptions, Reader, Status};
+use gaugebot_sim::{
+    GaugeChoice, LightingScene, Occlusion, RenderOptions, SceneRequest, View, render_frame,
+};
+
+struct Tally {
+    errors_div: Vec<f64>,
+    unread: usize,
+    wrong_but_ok: usize,
+}
+
+fn read_simulated(
+    name: &str,
+    seeds: std::ops::Range<u64>,
+    lighting: Option<LightingScene>,
+) -> Tally {
+    let spec = gaugebot_gauge::builtin(name).unwrap();
+    let reader = Reader::new(spec.clone(), ReadOptions::default()).unwrap();
+    let mut t = Tally {
+        errors_div: Vec::new(),
+        unread: 0,
+        wrong_but_ok: 0,
+    };
+    for seed in seeds {
+        let request = SceneRequest {
+            gauge: GaugeChoice::Spec(Box::new(spec.clone())),
+            view: View::Zoomed,
+            lighting,
+            occlusion: Some(Occlusion::None),
+            distance_m: Some(2.5),
+            ..SceneRequest::default()
+        };
+        let frame = render_frame(seed, &request, &RenderOptions::default()).unwrap();
+        let truth = frame.truth.gauges[0].value;
+        let r = reader.read(&frame.image);
+        match (r.status, r.value) {
+            (Status::Unread, _) | (_, None) => t.unread += 1,
+            (status, Some(v)) => {
+                let e = (v - truth).abs() / spec.scale.minor_division;
+                if status == Status::Ok && e > 1.0 {
+                    t.wrong_but_ok += 1;
+                }
+                t.errors_div.push(e);
+            }
+        }
+    }
+    t
+}
+
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len().max(1) as f64
+}
+
+#[test]
+fn simulated_paper_types_read_within_a_fraction_of_a_division() {
+    for name in ["paper-type1", "paper-type2", "paper-type3"] {
+        let t = read_simulated(name, 100..112, None);
+        assert_eq!(t.wrong_but_ok, 0, "{name}: a wrong reading was reported ok");
+        assert!(t.unread <= 2, "{name}: {} of 12 unread", t.unread);
+        let m = mean(&t.errors_div);
+        assert!(m < 0.25, "{name}: mean error {m:.3} divisions");
+    }
+}
+
+#[test]
+fn real_water_meter_dials_read_near_their_labels() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../testdata/real/jomjol-dials");
+    let labels = std::fs::read_to_string(dir.join("labels.csv")).unwrap();
+    let reader = Reader::new(
+        gaugebot_gauge::builtin("water-meter-dial").unwrap(),
+        ReadOptions::default(),
+    )
+    .unwrap();
+    let (mut sum, mut n, mut unread, mut wrong_ok) = (0.0, 0, 0, 0);
+    // Every tenth crop: 100 images over all values and designs.
+    for line in labels.lines().skip(1).step_by(10) {
+        let mut f = line.split(',');
+        let file = f.next().unwrap();
+        let truth: f64 = f.next().unwrap().parse().unwrap();
+        let r = reader.read_file(&dir.join("images").join(file));
+        match (r.status, r.value) {
+            (Status::Unread, _) | (_, None) => unread += 1,
+            (status, Some(v)) => {
+                let d = (v - truth).rem_euclid(10.0);
+                let e = d.min(10.0 - d);
+                if status == Status::Ok && e > 0.5 {
+                    wrong_ok += 1;
+                }
+                sum += e;
+                n += 1;
+            }
+        }
+    }
+    let mae = sum / n.max(1) as f64;
+    assert!(unread <= 10, "{unread} of 100 unread");
+    assert!(mae < 0.3, "MAE {mae:.3} dial units");
+    assert!(wrong_ok <= 2, "{wrong_ok} wrong readings reported ok");
+}

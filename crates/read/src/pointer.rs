@@ -373,8 +373,9 @@ pub struct BlobAxis {
 
 /// The axis of a wide pointer from the pointer-like samples of a grid over the dial:
 /// `points` are `(x_mm, y_mm, likeness)`. The principal axis of the blob passes through
-/// pivot and tip whatever the pivot's estimate; the tip is the end of the long tail, since
-/// a wedge's or teardrop's mass gathers at the pivot end.
+/// pivot and tip whatever the pivot's estimate; the tip is the narrower end (measured from
+/// the pivot, the origin of `points`) or, when both ends are about as wide, the end of the
+/// long tail, since a wedge's or teardrop's mass gathers at the pivot end.
 pub fn blob_axis(points: &[(f64, f64, f32)], min_likeness: f32, cell_mm2: f64) -> Option<BlobAxis> {
     let kept: Vec<(f64, f64, f64)> = points
         .iter()
@@ -406,7 +407,39 @@ pub fn blob_axis(points: &[(f64, f64, f32)], min_likeness: f32, cell_mm2: f64) -
         .map(|&(x, y, w)| w * ((x - mx) * dx + (y - my) * dy).powi(3))
         .sum::<f64>()
         / sw;
-    let (dx, dy) = if skew >= 0.0 { (dx, dy) } else { (-dx, -dy) };
+    // The tip is the narrower end: true of needles, wedges, teardrops (the hub is round and
+    // wide) and of pointers with a heavy counterweight. Ends are measured from the pivot
+    // (the origin); when both are about as wide, the tip is the end of the long tail.
+    let along_across: Vec<(f64, f64)> = kept
+        .iter()
+        .map(|&(x, y, _)| (x * dx + y * dy, (x * -dy + y * dx).abs()))
+        .collect();
+    let mut t: Vec<f64> = along_across.iter().map(|p| p.0).collect();
+    t.sort_by(|a, b| a.total_cmp(b));
+    let lo = -t[(t.len() as f64 * 0.02) as usize];
+    let hi = t[((t.len() as f64 * 0.98) as usize).min(t.len() - 1)];
+    let end_width = |forward: bool| -> Option<f64> {
+        let w: Vec<f64> = along_across
+            .iter()
+            .filter(|p| {
+                if forward {
+                    p.0 >= 0.6 * hi && hi > 0.0
+                } else {
+                    p.0 <= -0.6 * lo && lo > 0.0
+                }
+            })
+            .map(|p| p.1)
+            .collect();
+        (w.len() >= 3).then(|| w.iter().sum::<f64>() / w.len() as f64)
+    };
+    let forward = match (end_width(true), end_width(false)) {
+        (Some(f), Some(b)) if f < b * 0.9 => true,
+        (Some(f), Some(b)) if b < f * 0.9 => false,
+        (Some(_), None) => true,
+        (None, Some(_)) => false,
+        _ => skew >= 0.0,
+    };
+    let (dx, dy) = if forward { (dx, dy) } else { (-dx, -dy) };
     let n = kept.len() as f64;
     // Axis direction error of a scatter: about sqrt(l2 / l1 / n) radians.
     let sigma = (l2 / l1 / n).sqrt().to_degrees();

@@ -363,6 +363,8 @@ mod tests {
 pub struct BlobAxis {
     /// Direction from the blob's pivot end to its tip, degrees (project convention).
     pub angle_deg: f64,
+    /// Direction from the pivot (the origin) to the centroid of the tip, degrees.
+    pub tip_angle_deg: f64,
     /// Standard error of the direction, degrees.
     pub angle_sigma_deg: f64,
     /// Blob area, square millimetres.
@@ -441,10 +443,25 @@ pub fn blob_axis(points: &[(f64, f64, f32)], min_likeness: f32, cell_mm2: f64) -
     };
     let (dx, dy) = if forward { (dx, dy) } else { (-dx, -dy) };
     let n = kept.len() as f64;
+    // The tip: the outermost samples along the axis, as seen from the pivot.
+    let reach = if forward { hi } else { lo };
+    let tip: Vec<(f64, f64)> = kept
+        .iter()
+        .filter(|&&(x, y, _)| x * dx + y * dy >= 0.8 * reach)
+        .map(|&(x, y, _)| (x, y))
+        .collect();
+    let tip_angle_deg = if tip.is_empty() {
+        f64::NAN
+    } else {
+        let tx = tip.iter().map(|p| p.0).sum::<f64>() / tip.len() as f64;
+        let ty = tip.iter().map(|p| p.1).sum::<f64>() / tip.len() as f64;
+        tx.atan2(-ty).to_degrees()
+    };
     // Axis direction error of a scatter: about sqrt(l2 / l1 / n) radians.
     let sigma = (l2 / l1 / n).sqrt().to_degrees();
     Some(BlobAxis {
         angle_deg: dx.atan2(-dy).to_degrees(),
+        tip_angle_deg,
         angle_sigma_deg: sigma,
         area_mm2: n * cell_mm2,
         elongation: (l1 / l2).sqrt(),

@@ -37,7 +37,8 @@ pub struct ReadOptions {
     /// A second candidate scoring at least this share of the best makes the reading
     /// ambiguous.
     pub ambiguity_ratio: f64,
-    /// Readings with a larger uncertainty, in minor divisions, are `uncertain`.
+    /// Readings with a larger uncertainty (one standard deviation), in minor divisions, are
+    /// `uncertain`: a third of a division keeps an error of a whole division at 3 sigma.
     pub max_ok_uncertainty_divisions: f64,
     /// Use the ticks seen near the pointer to correct its value (the paper's last step).
     pub use_ticks: bool,
@@ -53,7 +54,7 @@ impl Default for ReadOptions {
             tick_step_deg: 0.1,
             min_pointer_score: 0.35,
             ambiguity_ratio: 0.8,
-            max_ok_uncertainty_divisions: 0.5,
+            max_ok_uncertainty_divisions: 1.0 / 3.0,
             use_ticks: true,
         }
     }
@@ -367,9 +368,19 @@ impl Reader {
         if blob.elongation < 1.15 {
             return Err("pointer not found (the coloured area has no clear axis)".into());
         }
+        // Two estimates of the direction: the blob's axis (pivot-free) and the direction
+        // from the pivot to the tip (shape-free). Their mean is the reading; their
+        // disagreement is a measure of its error.
+        let disagreement = wrap_deg(blob.tip_angle_deg - blob.angle_deg);
+        let angle = if disagreement.is_finite() {
+            blob.angle_deg + disagreement / 2.0
+        } else {
+            blob.angle_deg
+        };
+        let sigma = (blob.angle_sigma_deg.powi(2) + (disagreement.abs() / 2.0).powi(2)).sqrt();
         Ok(PointerFound {
-            angle_deg: blob.angle_deg,
-            sigma_deg: blob.angle_sigma_deg,
+            angle_deg: angle,
+            sigma_deg: if sigma.is_finite() { sigma } else { 90.0 },
             score: 1.0,
             second_score: 0.0,
             second_angle_deg: None,

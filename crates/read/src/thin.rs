@@ -35,7 +35,10 @@ impl BinaryImage {
 }
 
 /// Thins `image` to its Zhang-Suen skeleton (T. Y. Zhang and C. Y. Suen, 1984).
-#[allow(clippy::nonminimal_bool, reason = "the conditions are written as the paper states them")]
+#[allow(
+    clippy::nonminimal_bool,
+    reason = "the conditions are written as the paper states them"
+)]
 pub fn zhang_suen(image: &BinaryImage) -> BinaryImage {
     let mut img = image.clone();
     let (w, h) = (img.width as isize, img.height as isize);

@@ -28,6 +28,9 @@ pub struct ReadOptions {
     pub circle: CircleOptions,
     /// Template matching and homography.
     pub template: TemplateOptions,
+    /// The dial is searched in the image reduced so that its shorter side has this many
+    /// pixels.
+    pub dial_search_px: f64,
     /// Angle step of the pointer search, degrees.
     pub pointer_step_deg: f64,
     /// Angle step of the tick search, degrees.
@@ -50,6 +53,7 @@ impl Default for ReadOptions {
             decode: DecodeLimits::default(),
             circle: CircleOptions::default(),
             template: TemplateOptions::default(),
+            dial_search_px: 180.0,
             pointer_step_deg: 0.5,
             tick_step_deg: 0.1,
             min_pointer_score: 0.35,
@@ -127,7 +131,25 @@ impl Reader {
             .max_radius_px
             .max(short * 0.5)
             .min(short * 0.75);
-        let circles = find_circles(&gray, &circle_options, 4);
+        // The Hough transform runs on a reduced image (its cost grows with pixels times
+        // radii); the template match and the rim then refine at full resolution.
+        let k = (self.options.dial_search_px / short).min(1.0);
+        let circles: Vec<crate::dial::Circle> = if k < 1.0 {
+            let small = crate::filter::resize(&gray, k);
+            let mut o = circle_options.clone();
+            o.min_radius_px = (o.min_radius_px * k).max(6.0);
+            o.max_radius_px *= k;
+            find_circles(&small, &o, 4)
+                .into_iter()
+                .map(|c| crate::dial::Circle {
+                    center_px: [c.center_px[0] / k, c.center_px[1] / k],
+                    radius_px: c.radius_px / k,
+                    ..c
+                })
+                .collect()
+        } else {
+            find_circles(&gray, &circle_options, 4)
+        };
         watch.lap(&mut t, "dial");
         let wide_colour_pointer = self.wide_colour_pointer();
         let circle = match circles.first().copied() {

@@ -25,6 +25,8 @@ struct SimCell {
     unread_rate: f64,
     uncertain_rate: f64,
     wrong_but_ok: usize,
+    /// Share of read values whose error is within two of their standard deviations.
+    within_2_sigma: f64,
 }
 
 /// Accuracy on the real water-meter crops.
@@ -93,6 +95,7 @@ pub fn read(args: &BenchReadArgs) -> anyhow::Result<()> {
             let reader = Reader::new(spec.clone(), ReadOptions::default())?;
             for (c_idx, (label, lighting, height)) in cells.iter().enumerate() {
                 let mut errs = Vec::new();
+                let mut calibrated = 0usize;
                 let (mut unread, mut uncertain, mut wrong_ok) = (0, 0, 0);
                 for i in 0..args.count {
                     let seed = args.seed ^ ((t_idx as u64) << 40 | (c_idx as u64) << 32 | i as u64);
@@ -114,6 +117,9 @@ pub fn read(args: &BenchReadArgs) -> anyhow::Result<()> {
                         (status, Some(v), Some(t)) => {
                             let e = (v - t).abs() / spec.scale.minor_division;
                             errs.push(e);
+                            if (v - t).abs() <= 2.0 * reading.uncertainty.unwrap_or(0.0) {
+                                calibrated += 1;
+                            }
                             if status == Status::Uncertain {
                                 uncertain += 1;
                             } else if e > 1.0 {
@@ -125,9 +131,11 @@ pub fn read(args: &BenchReadArgs) -> anyhow::Result<()> {
                     all_timings.push(reading);
                     bar.inc(1);
                 }
-                report.sim.push(summarise(
-                    name, label, args.count, errs, unread, uncertain, wrong_ok,
-                ));
+                let within_2_sigma = calibrated as f64 / errs.len().max(1) as f64;
+                let mut cell =
+                    summarise(name, label, args.count, errs, unread, uncertain, wrong_ok);
+                cell.within_2_sigma = within_2_sigma;
+                report.sim.push(cell);
             }
         }
         bar.finish_and_clear();
@@ -184,6 +192,7 @@ fn summarise(
         unread_rate: unread as f64 / images.max(1) as f64,
         uncertain_rate: uncertain as f64 / images.max(1) as f64,
         wrong_but_ok,
+        within_2_sigma: f64::NAN,
     }
 }
 
@@ -288,12 +297,21 @@ fn print_report(r: &Report) {
             "Simulated zoomed views at 2.5 m (errors in minor divisions; 'wrong ok' = error > 1 division with status ok)"
         );
         println!(
-            "{:<12} {:<16} {:>6} {:>8} {:>8} {:>8} {:>8} {:>10} {:>9}",
-            "gauge", "condition", "images", "mean", "p95", "max", "unread", "uncertain", "wrong ok"
+            "{:<12} {:<16} {:>6} {:>8} {:>8} {:>8} {:>8} {:>10} {:>9} {:>8}",
+            "gauge",
+            "condition",
+            "images",
+            "mean",
+            "p95",
+            "max",
+            "unread",
+            "uncertain",
+            "wrong ok",
+            "<2 sigma"
         );
         for c in &r.sim {
             println!(
-                "{:<12} {:<16} {:>6} {:>8.3} {:>8.3} {:>8.3} {:>7.1}% {:>9.1}% {:>9}",
+                "{:<12} {:<16} {:>6} {:>8.3} {:>8.3} {:>8.3} {:>7.1}% {:>9.1}% {:>9} {:>7.0}%",
                 c.gauge,
                 c.condition,
                 c.images,
@@ -302,7 +320,8 @@ fn print_report(r: &Report) {
                 c.max_err_div,
                 c.unread_rate * 100.0,
                 c.uncertain_rate * 100.0,
-                c.wrong_but_ok
+                c.wrong_but_ok,
+                c.within_2_sigma * 100.0
             );
         }
         println!();

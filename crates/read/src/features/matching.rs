@@ -1,0 +1,305 @@
+//! Brute-force descriptor matching with Lowe's ratio test and an optional cross-check:
+//! Euclidean distance for SURF (only between descriptors with the same sign of the
+//! Laplacian), Hamming distance for ORB.
+//!
+//! Each query descriptor is matched independently (in parallel with rayon) and the results
+//! are collected in query order, so the output does not depend on the number of threads.
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::orb::OrbDescriptor;
+use super::surf::SurfDescriptor;
+
+/// Matching settings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct MatchOptions {
+    /// Lowe's ratio: a match is kept if its distance is below `ratio` times the distance to
+    /// the second-nearest train descriptor. 1 keeps every nearest neighbour.
+    pub ratio: f32,
+    /// Also require the query to be the train descriptor's nearest neighbour among all
+    /// queries.
+    pub cross_check: bool,
+}
+
+impl Default for MatchOptions {
+    fn default() -> Self {
+        MatchOptions {
+            ratio: 0.75,
+            cross_check: false,
+        }
+    }
+}
+
+/// A match of query descriptor `query` to train descriptor `train` (indices into the two
+/// slices) at descriptor distance `distance` (Euclidean for SURF, bits for ORB).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Match {
+    /// Index into the query descriptors.
+    pub query: usize,
+    /// Index into the train descriptors.
+    pub train: usize,
+    /// Descriptor distance.
+    pub distance: f32,
+}
+
+/// Matches SURF descriptors by Euclidean distance; a query is only compared with train
+/// descriptors of the same Laplacian sign.
+///
+/// ```
+/// use gaugebot_read::features::matching::{MatchOptions, match_surf};
+/// use gaugebot_read::features::surf::SurfDescriptor;
+///
+/// let unit = |k: usize, sign: bool| {
+///     let mut values = [0.0f32; 64];
+///     values[k] = 1.0;
+///     SurfDescriptor { values, laplacian_positive: sign }
+/// };
+/// let query = [unit(0, true), unit(1, true)];
+/// let train = [unit(1, true), unit(0, false), unit(0, true), unit(2, true)];
+/// let matches = match_surf(&query, &train, &MatchOptions { ratio: 0.9, cross_check: true });
+/// assert_eq!(matches.iter().map(|m| (m.query, m.train)).collect::<Vec<_>>(), [(0, 2), (1, 0)]);
+/// ```
+pub fn match_surf(
+    query: &[SurfDescriptor],
+    train: &[SurfDescriptor],
+    options: &MatchOptions,
+) -> Vec<Match> {
+    // Squared distances are compared (ratio squared); the reported distance is the root.
+    let distance = |a: &SurfDescriptor, b: &SurfDescriptor| {
+        (a.laplacian_positive == b.laplacian_positive).then(|| a.distance_squared(b))
+    };
+    let squared = MatchOptions {
+        ratio: options.ratio * options.ratio,
+        ..*options
+    };
+    let mut matches = brute_force(query, train, &distance, &squared);
+    for m in &mut matches {
+        m.distance = m.distance.sqrt();
+    }
+    matches
+}
+
+/// Matches ORB descriptors by Hamming distance.
+pub fn match_orb(
+    query: &[OrbDescriptor],
+    train: &[OrbDescriptor],
+    options: &MatchOptions,
+) -> Vec<Match> {
+    brute_force(
+        query,
+        train,
+        &|a: &OrbDescriptor, b: &OrbDescriptor| Some(a.hamming(b) as f32),
+        options,
+    )
+}
+
+/// The nearest and second-nearest candidates of `item` among `others`: `(index, distance)`
+/// and the second distance (infinite if there is none). Ties go to the lower index.
+fn two_nearest<D, F>(item: &D, others: &[D], distance: &F) -> Option<((usize, f32), f32)>
+where
+    F: Fn(&D, &D) -> Option<f32>,
+{
+    let mut best: Option<(usize, f32)> = None;
+    let mut second = f32::INFINITY;
+    for (j, other) in others.iter().enumerate() {
+        let Some(d) = distance(item, other) else {
+            continue;
+        };
+        match best {
+            Some((_, b)) if d >= b => second = second.min(d),
+            _ => {
+                if let Some((_, b)) = best {
+                    second = b;
+                }
+                best = Some((j, d));
+            }
+        }
+    }
+    best.map(|b| (b, second))
+}
+
+/// Ratio-tested (and optionally cross-checked) nearest neighbours, in query order.
+/// `options.ratio` applies to whatever `distance` returns.
+fn brute_force<D, F>(query: &[D], train: &[D], distance: &F, options: &MatchOptions) -> Vec<Match>
+where
+    D: Sync,
+    F: Fn(&D, &D) -> Option<f32> + Sync,
+{
+    let forward: Vec<Option<Match>> = query
+        .par_iter()
+        .enumerate()
+        .map(|(i, q)| {
+            let ((j, d), second) = two_nearest(q, train, distance)?;
+            (d < options.ratio * second || (options.ratio >= 1.0 && d <= second)).then_some(Match {
+                query: i,
+                train: j,
+                distance: d,
+            })
+        })
+        .collect();
+    let backward: Option<Vec<Option<usize>>> = options.cross_check.then(|| {
+        // Only train descriptors that some query chose need their nearest query.
+        let mut needed = vec![false; train.len()];
+        for m in forward.iter().flatten() {
+            needed[m.train] = true;
+        }
+        train
+            .par_iter()
+            .enumerate()
+            .map(|(j, t)| {
+                if !needed[j] {
+                    return None;
+                }
+                let swapped = |a: &D, b: &D| distance(b, a);
+                two_nearest(t, query, &swapped).map(|((i, _), _)| i)
+            })
+            .collect()
+    });
+    forward
+        .into_iter()
+        .flatten()
+        .filter(|m| {
+            backward
+                .as_ref()
+                .is_none_or(|b| b[m.train] == Some(m.query))
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::features::SplitMix64;
+
+    /// The oracle: every pair's distance in a plain double loop, then the same rules.
+    fn plain_matches(
+        query: &[OrbDescriptor],
+        train: &[OrbDescriptor],
+        options: &MatchOptions,
+    ) -> Vec<Match> {
+        let mut out = Vec::new();
+        for (i, q) in query.iter().enumerate() {
+            let mut distances: Vec<(u32, usize)> = train
+                .iter()
+                .enumerate()
+                .map(|(j, t)| (q.hamming(t), j))
+                .collect();
+            distances.sort();
+            let Some(&(d, j)) = distances.first() else {
+                continue;
+            };
+            let second = distances.get(1).map_or(f32::INFINITY, |s| s.0 as f32);
+            if d as f32 >= options.ratio * second {
+                continue;
+            }
+            if options.cross_check {
+                let back = query
+                    .iter()
+                    .enumerate()
+                    .map(|(k, p)| (p.hamming(&train[j]), k))
+                    .min()
+                    .map(|(_, k)| k);
+                if back != Some(i) {
+                    continue;
+                }
+            }
+            out.push(Match {
+                query: i,
+                train: j,
+                distance: d as f32,
+            });
+        }
+        out
+    }
+
+    fn random_descriptors(n: usize, seed: u64) -> Vec<OrbDescriptor> {
+        let mut rng = SplitMix64::new(seed);
+        (0..n)
+            .map(|_| {
+                OrbDescriptor([
+                    rng.next_u64(),
+                    rng.next_u64(),
+                    rng.next_u64(),
+                    rng.next_u64(),
+                ])
+            })
+            .collect()
+    }
+
+    /// Copies of some of `train` with a few bits flipped.
+    fn noisy_copies(train: &[OrbDescriptor], seed: u64) -> Vec<OrbDescriptor> {
+        let mut rng = SplitMix64::new(seed);
+        train
+            .iter()
+            .step_by(3)
+            .map(|d| {
+                let mut words = d.0;
+                for _ in 0..20 {
+                    let bit = (rng.next_u64() % 256) as usize;
+                    words[bit / 64] ^= 1 << (bit % 64);
+                }
+                OrbDescriptor(words)
+            })
+            .chain(random_descriptors(30, seed + 1))
+            .collect()
+    }
+
+    #[test]
+    fn hamming_matching_agrees_with_plain_loop() {
+        let train = random_descriptors(200, 1);
+        let query = noisy_copies(&train, 2);
+        for cross_check in [false, true] {
+            let options = MatchOptions {
+                ratio: 0.8,
+                cross_check,
+            };
+            let fast = match_orb(&query, &train, &options);
+            assert_eq!(fast, plain_matches(&query, &train, &options));
+            // The noisy copies find their originals; random descriptors are rejected.
+            assert_eq!(fast.len(), 67);
+            assert!(fast.iter().all(|m| m.train == 3 * m.query));
+        }
+    }
+
+    #[test]
+    fn same_result_on_one_thread() {
+        let train = random_descriptors(300, 3);
+        let query = noisy_copies(&train, 4);
+        let options = MatchOptions::default();
+        let single = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .expect("a pool");
+        assert_eq!(
+            single.install(|| match_orb(&query, &train, &options)),
+            match_orb(&query, &train, &options)
+        );
+    }
+
+    #[test]
+    fn empty_inputs_give_no_matches() {
+        let some = random_descriptors(3, 5);
+        assert!(match_orb(&[], &some, &MatchOptions::default()).is_empty());
+        assert!(match_orb(&some, &[], &MatchOptions::default()).is_empty());
+    }
+
+    #[test]
+    fn surf_ignores_other_laplacian_sign() {
+        let mut a = SurfDescriptor {
+            values: [0.125; 64],
+            laplacian_positive: true,
+        };
+        let b = a;
+        a.laplacian_positive = false;
+        let options = MatchOptions {
+            ratio: 1.0,
+            cross_check: false,
+        };
+        assert!(match_surf(&[a], &[b], &options).is_empty());
+        let m = match_surf(&[b], &[b], &options);
+        assert_eq!(m.len(), 1);
+        assert_eq!(m[0].distance, 0.0);
+    }
+}

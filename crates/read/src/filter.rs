@@ -1,0 +1,331 @@
+//! Small image filters for the reading stages: Gaussian blur, Sobel gradients and resizing
+//! by a scale factor.
+//!
+//! Borders replicate the edge pixel. Coordinates are continuous pixel coordinates (pixel
+//! `(i, j)` covers `[i, i+1) x [j, j+1)`), so resizing by `s` maps the point `(x, y)` of the
+//! input to `(x * s, y * s)` of the output (per axis, with the rounded output size).
+
+use image::{ImageBuffer, Luma};
+use rayon::prelude::*;
+
+use crate::gray::GrayF32;
+
+/// Kernel half-width per unit of sigma: 3 sigma keeps 99.7 % of the Gaussian's mass.
+const GAUSS_RADIUS_PER_SIGMA: f32 = 3.0;
+
+/// Below this sigma a blur is the identity (the kernel's side taps are below 1e-5).
+const MIN_SIGMA_PX: f32 = 0.2;
+
+/// Normalised 1-D Gaussian kernel of standard deviation `sigma_px`, odd length.
+pub fn gaussian_kernel(sigma_px: f32) -> Vec<f32> {
+    let radius = (GAUSS_RADIUS_PER_SIGMA * sigma_px).ceil().max(1.0) as i32;
+    let mut kernel: Vec<f32> = (-radius..=radius)
+        .map(|i| (-(i * i) as f32 / (2.0 * sigma_px * sigma_px)).exp())
+        .collect();
+    let sum: f32 = kernel.iter().sum();
+    kernel.iter_mut().for_each(|k| *k /= sum);
+    kernel
+}
+
+/// Gaussian blur of standard deviation `sigma_px` (separable, edge pixels replicated).
+/// A sigma below 0.2 px returns a copy.
+pub fn gaussian_blur(image: &GrayF32, sigma_px: f32) -> GrayF32 {
+    if sigma_px.is_nan() || sigma_px < MIN_SIGMA_PX {
+        return image.clone();
+    }
+    let kernel = gaussian_kernel(sigma_px);
+    let horizontal = convolve_rows(image, &kernel);
+    convolve_columns(&horizontal, &kernel)
+}
+
+/// Correlates every row with `kernel` (odd length, centred), replicating edge pixels.
+fn convolve_rows(image: &GrayF32, kernel: &[f32]) -> GrayF32 {
+    let (w, h) = image.dimensions();
+    let (w, h) = (w as usize, h as usize);
+    let r = kernel.len() / 2;
+    let mut out = vec![0.0f32; w * h];
+    if w == 0 {
+        return GrayF32::new(0, h as u32);
+    }
+    let src = image.as_raw();
+    out.par_chunks_mut(w).enumerate().for_each(|(y, row_out)| {
+        let row = &src[y * w..(y + 1) * w];
+        // A padded copy of the row keeps the inner loop free of bounds logic.
+        let mut padded = Vec::with_capacity(w + 2 * r);
+        padded.extend(std::iter::repeat_n(row[0], r));
+        padded.extend_from_slice(row);
+        padded.extend(std::iter::repeat_n(row[w - 1], r));
+        for (x, o) in row_out.iter_mut().enumerate() {
+            *o = padded[x..x + kernel.len()]
+                .iter()
+                .zip(kernel)
+                .map(|(a, k)| a * k)
+                .sum();
+        }
+    });
+    ImageBuffer::from_raw(w as u32, h as u32, out).expect("one sample per pixel")
+}
+
+/// Correlates every column with `kernel` (odd length, centred), replicating edge pixels;
+/// works row by row so the inner loop runs over contiguous memory.
+fn convolve_columns(image: &GrayF32, kernel: &[f32]) -> GrayF32 {
+    let (w, h) = image.dimensions();
+    let (w, h) = (w as usize, h as usize);
+    let r = kernel.len() as isize / 2;
+    let mut out = vec![0.0f32; w * h];
+    if h == 0 {
+        return GrayF32::new(w as u32, 0);
+    }
+    let src = image.as_raw();
+    out.par_chunks_mut(w.max(1))
+        .enumerate()
+        .for_each(|(y, row_out)| {
+            for (i, k) in kernel.iter().enumerate() {
+                let sy = (y as isize + i as isize - r).clamp(0, h as isize - 1) as usize;
+                let row = &src[sy * w..(sy + 1) * w];
+                row_out.iter_mut().zip(row).for_each(|(o, a)| *o += k * a);
+            }
+        });
+    ImageBuffer::from_raw(w as u32, h as u32, out).expect("one sample per pixel")
+}
+
+/// Horizontal and vertical derivatives of an image, per pixel, in grey levels per pixel.
+#[derive(Debug, Clone)]
+pub struct Gradients {
+    /// d/dx (x to the right).
+    pub dx: GrayF32,
+    /// d/dy (y down).
+    pub dy: GrayF32,
+}
+
+impl Gradients {
+    /// Gradient magnitude at pixel `(x, y)`.
+    pub fn magnitude_at(&self, x: u32, y: u32) -> f32 {
+        self.dx.get_pixel(x, y)[0].hypot(self.dy.get_pixel(x, y)[0])
+    }
+}
+
+/// Sobel derivatives, scaled by 1/8 so a ramp of slope 1 per pixel gives 1 (edge pixels
+/// replicated).
+pub fn sobel(image: &GrayF32) -> Gradients {
+    let (w, h) = image.dimensions();
+    let (wu, hu) = (w as usize, h as usize);
+    let mut dx = vec![0.0f32; wu * hu];
+    let mut dy = vec![0.0f32; wu * hu];
+    if wu == 0 || hu == 0 {
+        return Gradients {
+            dx: GrayF32::new(w, h),
+            dy: GrayF32::new(w, h),
+        };
+    }
+    let src = image.as_raw();
+    dx.par_chunks_mut(wu)
+        .zip(dy.par_chunks_mut(wu))
+        .enumerate()
+        .for_each(|(y, (row_dx, row_dy))| {
+            let up = &src[y.saturating_sub(1) * wu..][..wu];
+            let mid = &src[y * wu..][..wu];
+            let down = &src[(y + 1).min(hu - 1) * wu..][..wu];
+            for x in 0..wu {
+                let l = x.saturating_sub(1);
+                let r = (x + 1).min(wu - 1);
+                let gx = (up[r] - up[l]) + 2.0 * (mid[r] - mid[l]) + (down[r] - down[l]);
+                let gy = (down[l] - up[l]) + 2.0 * (down[x] - up[x]) + (down[r] - up[r]);
+                row_dx[x] = gx / 8.0;
+                row_dy[x] = gy / 8.0;
+            }
+        });
+    Gradients {
+        dx: ImageBuffer::from_raw(w, h, dx).expect("one sample per pixel"),
+        dy: ImageBuffer::from_raw(w, h, dy).expect("one sample per pixel"),
+    }
+}
+
+/// The output side for an input side resized by `scale`: rounded, at least 1.
+pub fn resized_len(len_px: u32, scale: f64) -> u32 {
+    ((len_px as f64 * scale).round() as u32).max(1)
+}
+
+/// Resizes by `scale` (output sides rounded, at least 1 px): area averaging where an
+/// axis shrinks, bilinear interpolation where it grows. Each axis maps exactly, with the
+/// factor `out_len / in_len`.
+pub fn resize(image: &GrayF32, scale: f64) -> GrayF32 {
+    let (w, h) = image.dimensions();
+    resize_to(image, resized_len(w, scale), resized_len(h, scale))
+}
+
+/// Resizes to `width_px` x `height_px`: area averaging where an axis shrinks, bilinear
+/// interpolation where it grows (continuous coordinates scale by `out_len / in_len`).
+pub fn resize_to(image: &GrayF32, width_px: u32, height_px: u32) -> GrayF32 {
+    let (w, h) = image.dimensions();
+    if w == 0 || h == 0 || width_px == 0 || height_px == 0 {
+        return GrayF32::new(width_px, height_px);
+    }
+    let wx = resample_weights(w, width_px);
+    let wy = resample_weights(h, height_px);
+    let (w, width) = (w as usize, width_px as usize);
+    let src = image.as_raw();
+    // Rows first: h x width.
+    let mut rows = vec![0.0f32; h as usize * width];
+    rows.par_chunks_mut(width).enumerate().for_each(|(y, out)| {
+        let row = &src[y * w..(y + 1) * w];
+        for (o, taps) in out.iter_mut().zip(&wx) {
+            *o = taps
+                .weights
+                .iter()
+                .enumerate()
+                .map(|(k, c)| c * row[taps.start + k])
+                .sum();
+        }
+    });
+    let mut out = vec![0.0f32; width * height_px as usize];
+    out.par_chunks_mut(width).zip(&wy).for_each(|(o, taps)| {
+        for (k, c) in taps.weights.iter().enumerate() {
+            let row = &rows[(taps.start + k) * width..][..width];
+            o.iter_mut().zip(row).for_each(|(o, a)| *o += c * a);
+        }
+    });
+    ImageBuffer::from_raw(width_px, height_px, out).expect("one sample per pixel")
+}
+
+/// The input samples and weights that make one output sample.
+#[derive(Debug, Clone)]
+struct Taps {
+    start: usize,
+    weights: Vec<f32>,
+}
+
+/// Per-output-sample taps resampling `in_len` samples to `out_len`: box overlap (area) when
+/// shrinking, a tent of one input pixel (bilinear) when growing or keeping the size.
+fn resample_weights(in_len: u32, out_len: u32) -> Vec<Taps> {
+    let scale = out_len as f64 / in_len as f64;
+    let last = in_len as i64 - 1;
+    (0..out_len)
+        .map(|i| {
+            if scale < 1.0 {
+                // Output pixel i covers [i, i+1) / scale of the input.
+                let a = i as f64 / scale;
+                let b = (i + 1) as f64 / scale;
+                let start = a.floor() as i64;
+                let end = (b.ceil() as i64).min(in_len as i64);
+                let weights: Vec<f32> = (start..end)
+                    .map(|j| {
+                        let overlap = (b.min((j + 1) as f64) - a.max(j as f64)).max(0.0);
+                        (overlap * scale) as f32
+                    })
+                    .collect();
+                Taps {
+                    start: start as usize,
+                    weights,
+                }
+            } else {
+                // Centre of output pixel i, in input pixel-index coordinates.
+                let c = (i as f64 + 0.5) / scale - 0.5;
+                let j0 = c.floor() as i64;
+                let t = (c - j0 as f64) as f32;
+                let a = j0.clamp(0, last);
+                let b = (j0 + 1).clamp(0, last);
+                if a == b {
+                    Taps {
+                        start: a as usize,
+                        weights: vec![1.0],
+                    }
+                } else {
+                    Taps {
+                        start: a as usize,
+                        weights: vec![1.0 - t, t],
+                    }
+                }
+            }
+        })
+        .collect()
+}
+
+/// A `u8` mask as weights in `[0, 1]` (255 is 1).
+pub fn weights_from_mask(mask: &image::GrayImage) -> GrayF32 {
+    let (w, h) = mask.dimensions();
+    let data = mask.as_raw().iter().map(|&m| m as f32 / 255.0).collect();
+    ImageBuffer::from_raw(w, h, data).expect("one sample per pixel")
+}
+
+/// A `[0, 1]` weight image as a `u8` mask (rounded).
+pub fn mask_from_weights(weights: &GrayF32) -> image::GrayImage {
+    let (w, h) = weights.dimensions();
+    let data = weights
+        .as_raw()
+        .iter()
+        .map(|&m| (m.clamp(0.0, 1.0) * 255.0).round() as u8)
+        .collect();
+    ImageBuffer::<Luma<u8>, Vec<u8>>::from_raw(w, h, data).expect("one sample per pixel")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn image_from(w: u32, h: u32, f: impl Fn(u32, u32) -> f32) -> GrayF32 {
+        ImageBuffer::from_fn(w, h, |x, y| Luma([f(x, y)]))
+    }
+
+    #[test]
+    fn blur_keeps_constants_and_mass() {
+        let flat = image_from(17, 9, |_, _| 0.25);
+        let blurred = gaussian_blur(&flat, 1.5);
+        assert!(blurred.as_raw().iter().all(|v| (v - 0.25).abs() < 1e-6));
+        // A centred impulse spreads into a symmetric bump of unit mass.
+        let impulse = image_from(31, 31, |x, y| if x == 15 && y == 15 { 1.0 } else { 0.0 });
+        let b = gaussian_blur(&impulse, 2.0);
+        let sum: f32 = b.as_raw().iter().sum();
+        assert!((sum - 1.0).abs() < 1e-5, "{sum}");
+        assert!((b.get_pixel(13, 15)[0] - b.get_pixel(17, 15)[0]).abs() < 1e-7);
+        assert!((b.get_pixel(15, 12)[0] - b.get_pixel(12, 15)[0]).abs() < 1e-7);
+    }
+
+    #[test]
+    fn sobel_of_a_ramp_is_its_slope() {
+        let ramp = image_from(12, 10, |x, y| 0.1 * x as f32 - 0.05 * y as f32);
+        let g = sobel(&ramp);
+        for y in 1..9 {
+            for x in 1..11 {
+                assert!((g.dx.get_pixel(x, y)[0] - 0.1).abs() < 1e-5);
+                assert!((g.dy.get_pixel(x, y)[0] + 0.05).abs() < 1e-5);
+            }
+        }
+        assert!((g.magnitude_at(5, 5) - 0.1f32.hypot(0.05)).abs() < 1e-5);
+    }
+
+    #[test]
+    fn resize_keeps_means_and_maps_coordinates() {
+        let img = image_from(40, 30, |x, y| ((x * 7 + y * 3) % 11) as f32 / 10.0);
+        let mean = |i: &GrayF32| i.as_raw().iter().sum::<f32>() / i.as_raw().len() as f32;
+        let half = resize(&img, 0.5);
+        assert_eq!(half.dimensions(), (20, 15));
+        assert!((mean(&half) - mean(&img)).abs() < 1e-5);
+        // A 2x2 block averages exactly.
+        let block = (img.get_pixel(2, 4)[0]
+            + img.get_pixel(3, 4)[0]
+            + img.get_pixel(2, 5)[0]
+            + img.get_pixel(3, 5)[0])
+            / 4.0;
+        assert!((half.get_pixel(1, 2)[0] - block).abs() < 1e-6);
+        // Growing a linear ramp keeps it linear at the mapped coordinates.
+        let ramp = image_from(20, 10, |x, _| x as f32 + 0.5);
+        let big = resize(&ramp, 1.5);
+        assert_eq!(big.dimensions(), (30, 15));
+        for x in 2..28 {
+            let expected = (x as f32 + 0.5) / 1.5;
+            assert!((big.get_pixel(x, 7)[0] - expected).abs() < 1e-4);
+        }
+        // Odd shrink factors keep the mean too.
+        let small = resize(&img, 0.77);
+        assert_eq!(small.dimensions(), (31, 23));
+        assert!((mean(&small) - mean(&img)).abs() < 0.02);
+        assert_eq!(resize(&img, 1.0).as_raw(), img.as_raw());
+    }
+
+    #[test]
+    fn masks_round_trip() {
+        let mask = image::GrayImage::from_fn(5, 4, |x, y| Luma([(x * 50 + y) as u8]));
+        assert_eq!(mask_from_weights(&weights_from_mask(&mask)), mask);
+    }
+}

@@ -698,7 +698,7 @@ pub fn find_circles(image: &GrayF32, options: &CircleOptions, max_count: usize) 
 }
 
 /// Most circles [`find_dial`] chooses among.
-const DIAL_CANDIDATES: usize = 16;
+pub const DIAL_CANDIDATES: usize = 16;
 
 /// Share of the best face-like support a larger face-like circle needs to be the dial.
 const DIAL_SUPPORT_SHARE: f64 = 0.8;
@@ -719,7 +719,11 @@ const DIAL_SUPPORT_SHARE: f64 = 0.8;
 /// either polarity in 6. On the real photos it is the white face's edge inside the black
 /// bezel (Intel gauge) or the inner edge of the printed ring (water-meter dials).
 pub fn find_dial(image: &GrayF32, options: &CircleOptions) -> Option<Circle> {
-    let circles = find_circles(image, options, DIAL_CANDIDATES);
+    pick_dial(find_circles(image, options, DIAL_CANDIDATES))
+}
+
+/// The dial among circles found by [`find_circles`], by the rule of [`find_dial`].
+pub fn pick_dial(circles: Vec<Circle>) -> Option<Circle> {
     let best_face = circles
         .iter()
         .filter(|c| c.brighter_inside)

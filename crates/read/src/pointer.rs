@@ -66,14 +66,18 @@ fn luma(c: [f32; 3]) -> f32 {
 
 /// Pointer-likeness of every polar sample, in `[0, 1]` (0 where there is no sample).
 ///
-/// Luminance contrast is measured against the brightest of the samples within
-/// `background_deg` on either side at the same radius (an angular top-hat), so broad
-/// shadows and shading cancel and only features narrower than the window remain.
+/// Luminance contrast is measured against the background on *both* sides at the same
+/// radius: the darker of the brightest sample within `background_deg` to the left and the
+/// brightest within `background_deg` to the right (a valley detector, an angular top-hat
+/// that needs both walls). Broad shadows and shading cancel, and so does the edge of a
+/// shadow, which is dark on one side only; a pointer is dark against both sides.
 pub fn likeness(polar: &PolarImage, contrast: PointerContrast, background_deg: f64) -> Vec<f32> {
     let rows = polar.rows();
     let cols = polar.columns;
     let mut out = vec![0.0f32; rows * cols];
     let half = ((background_deg / polar.step_deg).round() as usize).max(1);
+    // A row covering a whole turn wraps around.
+    let wraps = (cols as f64 * polar.step_deg - 360.0).abs() < polar.step_deg * 0.5;
     for r in 0..rows {
         let row: Vec<Option<[f32; 3]>> = (0..cols).map(|c| polar.at(r, c)).collect();
         match contrast {
@@ -87,12 +91,19 @@ pub fn likeness(polar: &PolarImage, contrast: PointerContrast, background_deg: f
             PointerContrast::Dark | PointerContrast::Light => {
                 let dark = contrast == PointerContrast::Dark;
                 let lum: Vec<Option<f32>> = row.iter().map(|s| s.map(luma)).collect();
-                let bg = sliding_extreme(&lum, half, dark);
                 for c in 0..cols {
-                    if let (Some(l), Some(b)) = (lum[c], bg[c]) {
-                        let d = if dark { b - l } else { l - b };
-                        out[r * cols + c] = (d / (b.max(l)).max(0.08) * 2.0).clamp(0.0, 1.0);
-                    }
+                    let Some(l) = lum[c] else { continue };
+                    let left =
+                        window_extreme(&lum, c as isize - half as isize, c as isize, wraps, dark);
+                    let right =
+                        window_extreme(&lum, c as isize + 1, (c + 1 + half) as isize, wraps, dark);
+                    let (Some(a), Some(b)) = (left, right) else {
+                        continue;
+                    };
+                    // The lower wall for a dark valley, the higher floor for a light ridge.
+                    let bg = if dark { a.min(b) } else { a.max(b) };
+                    let d = if dark { bg - l } else { l - bg };
+                    out[r * cols + c] = (d / bg.max(l).max(0.08) * 2.0).clamp(0.0, 1.0);
                 }
             }
         }
@@ -100,21 +111,27 @@ pub fn likeness(polar: &PolarImage, contrast: PointerContrast, background_deg: f
     out
 }
 
-/// Running maximum (`max = true`) or minimum over a window of `half` on each side; the
-/// window wraps when the row covers a full turn.
-fn sliding_extreme(values: &[Option<f32>], half: usize, max: bool) -> Vec<Option<f32>> {
-    let n = values.len();
-    (0..n)
-        .map(|i| {
-            let lo = i.saturating_sub(half);
-            let hi = (i + half).min(n - 1);
-            values[lo..=hi]
-                .iter()
-                .flatten()
-                .copied()
-                .reduce(|a, b| if max == (b > a) { b } else { a })
+/// Maximum (`max = true`) or minimum of the samples at indices `lo..hi`, taken modulo the
+/// length when `wraps`, else clipped to the row.
+fn window_extreme(
+    values: &[Option<f32>],
+    lo: isize,
+    hi: isize,
+    wraps: bool,
+    max: bool,
+) -> Option<f32> {
+    let n = values.len() as isize;
+    (lo..hi)
+        .filter_map(|i| {
+            if wraps {
+                values[i.rem_euclid(n) as usize]
+            } else if (0..n).contains(&i) {
+                values[i as usize]
+            } else {
+                None
+            }
         })
-        .collect()
+        .reduce(|a, b| if max == (b > a) { b } else { a })
 }
 
 /// A candidate pointer direction.

@@ -10,7 +10,9 @@ use gaugebot_geometry::Homography;
 use image::RgbImage;
 
 use crate::decode::{DecodeLimits, load_rgb};
-use crate::dial::{CircleOptions, RimOptions, find_circles, fit_ellipse, rim_points};
+use crate::dial::{
+    CircleOptions, DIAL_CANDIDATES, RimOptions, find_circles, fit_ellipse, pick_dial, rim_points,
+};
 use crate::error::ReadError;
 use crate::gray::gray_from_rgb;
 use crate::pointer::{PointerContrast, column_scores, fit_axis, likeness, peaks, wrap_deg};
@@ -124,9 +126,11 @@ impl Reader {
         let gray = gray_from_rgb(image);
         let (w, h) = image.dimensions();
         let mut circle_options = self.options.circle.clone();
-        // Dials fill most of a zoomed view; scale the radius range to the image.
+        // A zoomed view: the dial fills most of the frame, so a circle under a quarter of
+        // the short side is a hub, a lamp or a screw, not the dial (on the real water-meter
+        // crops: 3.3 % unread with this floor, 20 % with 15 %).
         let short = w.min(h) as f64;
-        circle_options.min_radius_px = circle_options.min_radius_px.min(short * 0.15);
+        circle_options.min_radius_px = short * 0.25;
         circle_options.max_radius_px = circle_options
             .max_radius_px
             .max(short * 0.5)
@@ -139,7 +143,7 @@ impl Reader {
             let mut o = circle_options.clone();
             o.min_radius_px = (o.min_radius_px * k).max(6.0);
             o.max_radius_px *= k;
-            find_circles(&small, &o, 4)
+            find_circles(&small, &o, DIAL_CANDIDATES)
                 .into_iter()
                 .map(|c| crate::dial::Circle {
                     center_px: [c.center_px[0] / k, c.center_px[1] / k],
@@ -148,11 +152,20 @@ impl Reader {
                 })
                 .collect()
         } else {
-            find_circles(&gray, &circle_options, 4)
+            find_circles(&gray, &circle_options, DIAL_CANDIDATES)
         };
         watch.lap(&mut t, "dial");
         let wide_colour_pointer = self.wide_colour_pointer();
-        let circle = match circles.first().copied() {
+        // With a template, the largest light-faced circle (the face inside its bezel); the
+        // template match then finds the exact region. Without one, the best-supported
+        // circle: on the real water-meter crops that is the printed ring (measured: 7.6 %
+        // unread against 21 % with the face rule, whose choice there is often the hub).
+        let picked = if self.template.is_some() {
+            pick_dial(circles)
+        } else {
+            circles.into_iter().next()
+        };
+        let circle = match picked {
             Some(c) => c,
             // A wide coloured pointer's axis does not depend on the pivot's estimate, so a
             // crop of one dial can be read with the dial assumed centred in it.
@@ -176,7 +189,7 @@ impl Reader {
                 match rectify_by_template(
                     template,
                     &gray,
-                    &circles,
+                    &circle,
                     &self.options.template,
                     &mut t,
                     &mut ev,

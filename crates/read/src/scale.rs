@@ -19,7 +19,10 @@ pub struct TickFit {
     pub matched: Vec<(f64, f64)>,
 }
 
-/// Locates tick marks in `polar`, which samples the tick band.
+/// Locates tick marks in `polar`, which samples the tick band: columns where most of the
+/// band is tick-like form a tick; its position is the mean column of its Zhang-Suen
+/// skeleton (thinning shortens a stroke by about its width at the ends, so the skeleton
+/// places the tick but the binary image decides that there is one).
 pub fn detect_ticks(
     polar: &PolarImage,
     contrast: PointerContrast,
@@ -31,28 +34,36 @@ pub fn detect_ticks(
         height: polar.rows(),
         pixels: like.iter().map(|&v| v > 0.45).collect(),
     };
-    let skeleton = zhang_suen(&binary);
-    let counts = skeleton.column_counts();
-    let need = (polar.rows() as f64 * 0.45).ceil() as usize;
+    let skeleton = zhang_suen(&binary).column_counts();
+    let counts = binary.column_counts();
+    let need = (polar.rows() as f64 * 0.6).ceil() as usize;
     let mut ticks = Vec::new();
     let mut c = 0;
     while c < counts.len() {
-        if counts[c] >= need {
-            let start = c;
-            let mut weight = 0.0;
-            let mut sum = 0.0;
-            while c < counts.len() && counts[c] >= need.saturating_sub(1).max(1) {
-                weight += counts[c] as f64;
-                sum += counts[c] as f64 * c as f64;
-                c += 1;
-            }
-            // A tick is narrow: a long run of columns is an arc or band, not a tick.
-            if c - start <= 8 {
-                ticks.push(polar.angle_deg(sum / weight));
-            }
-        } else {
+        if counts[c] < need {
+            c += 1;
+            continue;
+        }
+        let start = c;
+        while c < counts.len() && counts[c] >= need {
             c += 1;
         }
+        // A tick is narrow: a long run of columns is an arc or band, not a tick.
+        if c - start > 12 {
+            continue;
+        }
+        let (mut weight, mut sum) = (0.0, 0.0);
+        for (col, &n) in skeleton.iter().enumerate().take(c).skip(start) {
+            weight += n as f64;
+            sum += n as f64 * col as f64;
+        }
+        let centre = if weight > 0.0 {
+            sum / weight
+        } else {
+            (start + c - 1) as f64 / 2.0
+        };
+        // Column k samples the angle at its own position.
+        ticks.push(polar.angle_deg(centre));
     }
     ticks
 }

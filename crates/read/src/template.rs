@@ -154,18 +154,17 @@ fn photo_template(
     }))
 }
 
-/// Finds the template in `gray` near the dial `circles` and returns the face-to-image map,
+/// Finds the template in `gray` near the dial `circle` and returns the face-to-image map,
 /// or the reason it could not.
 pub fn rectify_by_template(
     template: &PreparedTemplate,
     gray: &GrayF32,
-    circles: &[Circle],
+    circle: &Circle,
     options: &TemplateOptions,
     timings: &mut Timings,
     evidence: &mut Evidence,
 ) -> Result<FaceToImage, String> {
     let mut clock = std::time::Instant::now();
-    let circle = circles.first().ok_or("no dial found")?;
     let (w, h) = gray.dimensions();
     // Nominal scale: the circle is the dial's edge (the bezel's is within the NCC's range).
     let s0 = circle.radius_px / template.dial_radius_px;

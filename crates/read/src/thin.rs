@@ -117,7 +117,8 @@ mod tests {
         let img = bars(40, 12, &[(5, 10), (20, 23)]);
         let thin = zhang_suen(&img);
         let counts = thin.column_counts();
-        let columns: Vec<usize> = (0..40).filter(|&x| counts[x] >= 6).collect();
+        // Thinning shortens a bar by about half its width at each end.
+        let columns: Vec<usize> = (0..40).filter(|&x| counts[x] >= 3).collect();
         assert_eq!(columns.len(), 2, "{counts:?}");
         assert!(
             (6..=8).contains(&columns[0]) && (20..=22).contains(&columns[1]),

@@ -6,7 +6,9 @@ use gaugebot_gauge::GaugeSpec;
 use gaugebot_gauge::face::render_face;
 use gaugebot_gauge::spec::Template;
 use gaugebot_read::{ReadOptions, Reader, Status};
-use gaugebot_sim::{GaugeChoice, LightingScene, Occlusion, RenderOptions, SceneRequest, View, render_frame};
+use gaugebot_sim::{
+    GaugeChoice, LightingScene, Occlusion, RenderOptions, SceneRequest, View, render_frame,
+};
 
 #[test]
 fn a_front_view_photo_serves_as_template() {
@@ -48,7 +50,10 @@ fn a_front_view_photo_serves_as_template() {
         let r = reader.read(&f.image);
         if r.status == Status::Ok {
             let e = (r.value.unwrap() - f.truth.gauges[0].value).abs() / spec.scale.minor_division;
-            assert!(e < 0.5, "seed {seed}: error {e:.2} divisions with status ok");
+            assert!(
+                e < 0.5,
+                "seed {seed}: error {e:.2} divisions with status ok"
+            );
             read_ok += 1;
         }
     }

@@ -36,6 +36,9 @@ pub mod scale;
 pub mod template;
 pub mod thin;
 
+#[cfg(test)]
+mod test_support;
+
 pub use error::ReadError;
 pub use reader::{ReadOptions, Reader};
 pub use reading::{Reading, Status};

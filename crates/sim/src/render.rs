@@ -10,7 +10,6 @@ use std::sync::Arc;
 use gaugebot_gauge::face::{render_dial, render_pointer};
 use gaugebot_gauge::spec::HousingShape;
 use gaugebot_geometry::{PanTilt, PinholeCamera, PtzMount, ZoomLens};
-use image::RgbImage;
 use nalgebra::{Isometry3, Point3, Rotation3, Vector3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -21,7 +20,7 @@ use crate::noise::fbm;
 use crate::radiance::{RadianceImage, linear_from_srgb};
 use crate::rng::mix64;
 use crate::scene::{Material, Pattern, PlacedGauge, Scene};
-use crate::sensor::{SensorEffects, capture};
+use crate::sensor::SensorEffects;
 use crate::shape::{Ray, Shape, SurfaceHit};
 use crate::texture::Texture;
 
@@ -208,7 +207,8 @@ impl PreparedScene {
     /// sample on the key light's disc; `pixel_angle` is the angle one sample spans.
     fn trace(&self, ray: &Ray, jitter: [f64; 2], pixel_angle: f64, depth: u32) -> [f64; 3] {
         let Some((i, hit)) = self.nearest(ray, RAY_EPSILON_M, f64::INFINITY) else {
-            return self.environment(ray.dir, pixel_angle);
+            // A ray leaving the scene (above the horizon) sees the sky or ceiling.
+            return self.reflection(ray.dir);
         };
         let point = ray.origin + ray.dir * hit.t;
         let footprint_m = hit.t * pixel_angle / hit.normal.dot(&ray.dir).abs().max(0.05);
@@ -359,11 +359,6 @@ impl PreparedScene {
         // A wide halo from the glass's imperfections, a few degrees across.
         let halo = 0.03 * (-(angle / 0.08).powi(2)).exp();
         std::array::from_fn(|c| base[c] + light.key_rgb[c] * light.glare_gain * (core + halo))
-    }
-
-    /// What a ray that leaves the scene sees (it only happens above the horizon).
-    fn environment(&self, dir: Vector3<f64>, _pixel_angle: f64) -> [f64; 3] {
-        self.reflection(dir)
     }
 }
 
@@ -625,16 +620,4 @@ pub fn render_radiance(
         height: rig.height_px,
         pixels: rows.into_iter().flatten().collect(),
     }
-}
-
-/// Renders the final 8-bit picture: optics, then the camera's sensor and processing.
-pub fn render(
-    scene: &Scene,
-    rig: &CameraRig,
-    options: &RenderOptions,
-    seed: u64,
-) -> Result<RgbImage, SimError> {
-    let prepared = PreparedScene::new(scene, options)?;
-    let radiance = render_radiance(&prepared, rig, options, seed);
-    capture(&radiance, &rig.effects, mix64(seed ^ 0x00ca_3e5a))
 }

@@ -165,27 +165,18 @@ pub fn rectify_by_template(
     evidence: &mut Evidence,
 ) -> Result<FaceToImage, String> {
     let mut clock = std::time::Instant::now();
-    let (w, h) = gray.dimensions();
     // Nominal scale: the circle is the dial's edge (the bezel's is within the NCC's range).
     let s0 = circle.radius_px / template.dial_radius_px;
     let k = (options.ncc_dial_radius_px / circle.radius_px).min(1.0);
     let t_side = template.gray.width() as f64;
     let half = t_side * s0 * 1.25 * 0.5 * 1.2;
-    let x0 = (circle.center_px[0] - half).max(0.0).floor();
-    let y0 = (circle.center_px[1] - half).max(0.0).floor();
-    let x1 = (circle.center_px[0] + half).min(w as f64).ceil();
-    let y1 = (circle.center_px[1] + half).min(h as f64).ceil();
-    if x1 - x0 < 8.0 || y1 - y0 < 8.0 {
-        return Err("no dial found (circle outside the image)".into());
-    }
-    let crop = image::imageops::crop_imm(
+    let Some((crop, [x0, y0])) = crop_clamped(
         gray,
-        x0 as u32,
-        y0 as u32,
-        (x1 - x0) as u32,
-        (y1 - y0) as u32,
-    )
-    .to_image();
+        [circle.center_px[0] - half, circle.center_px[1] - half],
+        [circle.center_px[0] + half, circle.center_px[1] + half],
+    ) else {
+        return Err("no dial found (circle outside the image)".into());
+    };
     let small = resize(&crop, k);
     let t_scale = s0 * k;
     let small_template = resize(&template.gray, t_scale);
@@ -215,18 +206,16 @@ pub fn rectify_by_template(
     // Homography at the template's resolution: cut the matched window (with a margin) out of
     // the image and scale it so the template and image features have the same size.
     let margin = t_side * 0.12;
-    let wx0 = (origin[0] - margin * scale).max(0.0).floor();
-    let wy0 = (origin[1] - margin * scale).max(0.0).floor();
-    let wx1 = (origin[0] + (t_side + margin) * scale).min(w as f64).ceil();
-    let wy1 = (origin[1] + (t_side + margin) * scale).min(h as f64).ceil();
-    let window = image::imageops::crop_imm(
+    let Some((window, [wx0, wy0])) = crop_clamped(
         gray,
-        wx0 as u32,
-        wy0 as u32,
-        (wx1 - wx0) as u32,
-        (wy1 - wy0) as u32,
-    )
-    .to_image();
+        [origin[0] - margin * scale, origin[1] - margin * scale],
+        [
+            origin[0] + (t_side + margin) * scale,
+            origin[1] + (t_side + margin) * scale,
+        ],
+    ) else {
+        return Err("template match lies outside the image".into());
+    };
     let window = resize(&window, 1.0 / scale);
     let fit =
         estimate_image_from_template_features(&template.features, &window, &options.homography);
@@ -263,6 +252,27 @@ pub fn rectify_by_template(
     Ok(FaceToImage {
         image_from_face_mm: image_from_template.compose(&template.template_from_face_mm()),
     })
+}
+
+/// The part of `gray` between the corners `min` and `max` (pixels, clamped to the image and
+/// rounded outward) with its top-left corner; `None` if less than 8 px remain on a side.
+fn crop_clamped(gray: &GrayF32, min: [f64; 2], max: [f64; 2]) -> Option<(GrayF32, [f64; 2])> {
+    let (w, h) = gray.dimensions();
+    let x0 = min[0].max(0.0).floor();
+    let y0 = min[1].max(0.0).floor();
+    let x1 = max[0].min(w as f64).ceil();
+    let y1 = max[1].min(h as f64).ceil();
+    if x1 - x0 < 8.0 || y1 - y0 < 8.0 {
+        return None;
+    }
+    let crop = image::imageops::crop_imm(
+        gray,
+        x0 as u32,
+        y0 as u32,
+        (x1 - x0) as u32,
+        (y1 - y0) as u32,
+    );
+    Some((crop.to_image(), [x0, y0]))
 }
 
 /// Nearest-neighbour resize of a mask to `w x h`.

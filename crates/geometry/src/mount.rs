@@ -168,6 +168,27 @@ mod tests {
     use proptest::prelude::*;
     use proptest::test_runner::{Config, RngSeed};
 
+    /// One step of the paper's alignment: turn the head by the offsets for `pixel`; the
+    /// new pose and where `target_in_world` then appears.
+    fn paper_step(
+        camera: &PinholeCamera,
+        mount: &PtzMount,
+        pose: PanTilt,
+        target_in_world: Point3<f64>,
+        pixel: [f64; 2],
+    ) -> (PanTilt, [f64; 2]) {
+        let (dpan, dtilt) = camera.pan_tilt_offset_to_pixel(pixel);
+        let moved = PanTilt {
+            pan_rad: pose.pan_rad + dpan,
+            tilt_rad: pose.tilt_rad + dtilt,
+        };
+        let target_in_camera = mount.world_from_camera(moved).inverse() * target_in_world;
+        (
+            moved,
+            camera.pixel_from_camera(target_in_camera.coords).unwrap(),
+        )
+    }
+
     fn config() -> Config {
         Config {
             cases: 256,
@@ -280,13 +301,7 @@ mod tests {
         let pixel = [700.0, 216.0];
         let target_in_world =
             mount.world_from_camera(pose) * Point3::from(camera.ray_from_pixel(pixel) * 3.0);
-        let (dpan, dtilt) = camera.pan_tilt_offset_to_pixel(pixel);
-        let moved = PanTilt {
-            pan_rad: pose.pan_rad + dpan,
-            tilt_rad: pose.tilt_rad + dtilt,
-        };
-        let target_in_camera = mount.world_from_camera(moved).inverse() * target_in_world;
-        let seen = camera.pixel_from_camera(target_in_camera.coords).unwrap();
+        let (_, seen) = paper_step(&camera, &mount, pose, target_in_world, pixel);
         assert!((seen[0] - 384.0).abs() < 1e-9 && (seen[1] - 216.0).abs() < 1e-9);
     }
 
@@ -300,13 +315,7 @@ mod tests {
             let pixel = [384.0, 30.0];
             let target_in_world =
                 mount.world_from_camera(pose) * Point3::from(camera.ray_from_pixel(pixel) * 3.0);
-            let (dpan, dtilt) = camera.pan_tilt_offset_to_pixel(pixel);
-            let moved = PanTilt {
-                pan_rad: pose.pan_rad + dpan,
-                tilt_rad: pose.tilt_rad + dtilt,
-            };
-            let target_in_camera = mount.world_from_camera(moved).inverse() * target_in_world;
-            let seen = camera.pixel_from_camera(target_in_camera.coords).unwrap();
+            let (_, seen) = paper_step(&camera, &mount, pose, target_in_world, pixel);
             assert!(
                 (seen[0] - 384.0).abs() < 1e-9 && (seen[1] - 216.0).abs() < 1e-9,
                 "{seen:?}"
@@ -354,10 +363,7 @@ mod tests {
             let mut errors = Vec::new();
             let mut pixel = [u, v];
             for _ in 0..20 {
-                let (dpan, dtilt) = camera.pan_tilt_offset_to_pixel(pixel);
-                pose = PanTilt { pan_rad: pose.pan_rad + dpan, tilt_rad: pose.tilt_rad + dtilt };
-                let target_in_camera = mount.world_from_camera(pose).inverse() * target_in_world;
-                pixel = camera.pixel_from_camera(target_in_camera.coords).unwrap();
+                (pose, pixel) = paper_step(&camera, &mount, pose, target_in_world, pixel);
                 errors.push((pixel[0] - centre[0]).hypot(pixel[1] - centre[1]));
             }
             prop_assert!(errors[0] <= 0.5 * initial_error + 1e-9, "{initial_error} -> {errors:?}");

@@ -33,32 +33,25 @@ pub fn annotate(image: &RgbImage, spec: &GaugeSpec, reading: &Reading) -> RgbIma
     }
     if let Some(rows) = ev.image_from_face_mm {
         let map = Homography::from_rows(rows);
-        // The scale's arc (the region the value was read from) and its end ticks.
+        // The scale's arc: the region the value was read from.
         let r_scale = spec.face.scale_radius * spec.dial_diameter_mm / 2.0;
-        let mut pb = PathBuilder::new();
         let (a0, a1) = (
             spec.start_angle_deg().min(spec.end_angle_deg()),
             spec.start_angle_deg().max(spec.end_angle_deg()),
         );
         let steps = 90;
-        for i in 0..=steps {
-            let a = (a0 + (a1 - a0) * i as f64 / steps as f64).to_radians();
-            if let Some(p) = map.apply([r_scale * a.sin(), -r_scale * a.cos()]) {
-                if i == 0 {
-                    pb.move_to(p[0] as f32, p[1] as f32);
-                } else {
-                    pb.line_to(p[0] as f32, p[1] as f32);
-                }
-            }
-        }
-        if let Some(path) = pb.finish() {
-            stroke(
-                &mut pixmap,
-                &path,
-                Color::from_rgba8(40, 140, 255, 230),
-                line * 1.5,
-            );
-        }
+        let arc: Vec<[f64; 2]> = (0..=steps)
+            .filter_map(|i| {
+                let a = (a0 + (a1 - a0) * i as f64 / steps as f64).to_radians();
+                map.apply([r_scale * a.sin(), -r_scale * a.cos()])
+            })
+            .collect();
+        stroke_polyline(
+            &mut pixmap,
+            &arc,
+            Color::from_rgba8(40, 140, 255, 230),
+            line * 1.5,
+        );
         if let Some(angle) = reading.pointer_angle_deg {
             let a = angle.to_radians();
             let len = spec.pointer.length_mm;
@@ -68,17 +61,12 @@ pub fn annotate(image: &RgbImage, spec: &GaugeSpec, reading: &Reading) -> RgbIma
             ) else {
                 return to_rgb(&pixmap);
             };
-            let mut pb = PathBuilder::new();
-            pb.move_to(p0[0] as f32, p0[1] as f32);
-            pb.line_to(p1[0] as f32, p1[1] as f32);
-            if let Some(path) = pb.finish() {
-                stroke(
-                    &mut pixmap,
-                    &path,
-                    Color::from_rgba8(255, 40, 40, 230),
-                    line * 1.5,
-                );
-            }
+            stroke_polyline(
+                &mut pixmap,
+                &[p0, p1],
+                Color::from_rgba8(255, 40, 40, 230),
+                line * 1.5,
+            );
             stroke_circle(
                 &mut pixmap,
                 p0[0],
@@ -147,6 +135,21 @@ fn stroke(pixmap: &mut Pixmap, path: &tiny_skia::Path, color: Color, width: f32)
         ..Stroke::default()
     };
     pixmap.stroke_path(path, &paint, &stroke, Transform::identity(), None);
+}
+
+/// Strokes the open polyline through `points` (nothing for fewer than two).
+fn stroke_polyline(pixmap: &mut Pixmap, points: &[[f64; 2]], color: Color, width: f32) {
+    let mut pb = PathBuilder::new();
+    for (i, p) in points.iter().enumerate() {
+        if i == 0 {
+            pb.move_to(p[0] as f32, p[1] as f32);
+        } else {
+            pb.line_to(p[0] as f32, p[1] as f32);
+        }
+    }
+    if let Some(path) = pb.finish() {
+        stroke(pixmap, &path, color, width);
+    }
 }
 
 fn stroke_circle(pixmap: &mut Pixmap, cx: f64, cy: f64, r: f64, color: Color, width: f32) {

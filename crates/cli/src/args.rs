@@ -24,8 +24,73 @@ pub enum Command {
     Dataset(DatasetArgs),
     /// Read gauges in zoomed views.
     Read(ReadArgs),
+    /// Find gauges in wide views (the detector used for camera alignment).
+    Detect(DetectArgs),
+    /// Train the gauge detector on simulated datasets.
+    TrainDetector(TrainDetectorArgs),
     /// Benchmarks that print tables.
     Bench(BenchArgs),
+}
+
+/// `gaugebot detect`.
+#[derive(Debug, Args)]
+pub struct DetectArgs {
+    /// Images (wide views; any size).
+    #[arg(required = true, value_name = "IMAGE")]
+    pub images: Vec<PathBuf>,
+    /// One JSON line per image instead of text.
+    #[arg(long)]
+    pub json: bool,
+    /// Lowest score reported.
+    #[arg(long, default_value_t = 0.5)]
+    pub threshold: f32,
+    /// Detector weights (default: the committed models/detector.gbdw).
+    #[arg(long, value_name = "FILE")]
+    pub weights: Option<PathBuf>,
+    /// Write each image with its detections drawn into DIR.
+    #[arg(long, value_name = "DIR")]
+    pub annotate: Option<PathBuf>,
+}
+
+/// `gaugebot train-detector`.
+#[derive(Debug, Args)]
+pub struct TrainDetectorArgs {
+    /// Dataset folders from `gaugebot dataset --task detect` (repeatable).
+    #[arg(long = "data", required = true, value_name = "DIR")]
+    pub data: Vec<PathBuf>,
+    /// Output weights; the checkpoint goes to OUT.ckpt and the loss log to OUT.log.csv.
+    #[arg(long, value_name = "WEIGHTS")]
+    pub out: PathBuf,
+    /// Continue from OUT.ckpt.
+    #[arg(long)]
+    pub resume: bool,
+    /// Start a new stage from these weights (e.g. larger crops after small ones).
+    #[arg(long, value_name = "WEIGHTS", conflicts_with = "resume")]
+    pub init: Option<PathBuf>,
+    /// Step to stop at (across resumptions).
+    #[arg(long, default_value_t = 4000)]
+    pub steps: usize,
+    /// Crops per step.
+    #[arg(long, default_value_t = 8)]
+    pub batch: usize,
+    /// Side of the square training crops, pixels (multiple of 32).
+    #[arg(long, default_value_t = 224)]
+    pub input: usize,
+    /// Adam's learning rate.
+    #[arg(long, default_value_t = 1e-3)]
+    pub lr: f64,
+    /// Warm-up steps.
+    #[arg(long, default_value_t = 200)]
+    pub warmup: usize,
+    /// Seed of the crops' draws.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Minutes between checkpoints.
+    #[arg(long, default_value_t = 3.0)]
+    pub checkpoint_minutes: f64,
+    /// Hide the progress bar.
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 /// `gaugebot bench`.
@@ -41,6 +106,37 @@ pub struct BenchArgs {
 pub enum BenchWhat {
     /// Reading accuracy and speed: simulated paper conditions and the real photos.
     Read(BenchReadArgs),
+    /// Detection: ROC, occlusion, unseen designs, real photos, HOG-SVM baseline, speed.
+    Detect(BenchDetectArgs),
+}
+
+/// `gaugebot bench detect`.
+#[derive(Debug, Args)]
+pub struct BenchDetectArgs {
+    /// JSON instead of tables.
+    #[arg(long)]
+    pub json: bool,
+    /// Simulated test frames (the unseen-design set has half as many).
+    #[arg(long, default_value_t = 400)]
+    pub count: usize,
+    /// Seed of the test set (training used other seeds).
+    #[arg(long, default_value_t = 90210)]
+    pub seed: u64,
+    /// Detector weights (default: the committed models/detector.gbdw).
+    #[arg(long, value_name = "FILE")]
+    pub weights: Option<PathBuf>,
+    /// Real photos folder (default: testdata/real).
+    #[arg(long, value_name = "DIR")]
+    pub data: Option<PathBuf>,
+    /// Skip the HOG-SVM baseline (its training takes minutes).
+    #[arg(long)]
+    pub no_baseline: bool,
+    /// Write the ROC curve here.
+    #[arg(long, value_name = "PNG", default_value = "docs/detect-roc.png")]
+    pub roc_png: PathBuf,
+    /// Hide the progress bar.
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 /// `gaugebot bench read`.
@@ -269,6 +365,9 @@ pub struct DatasetArgs {
     /// Design families to draw random gauges from (detect), comma-separated.
     #[arg(long, value_delimiter = ',')]
     pub families: Vec<String>,
+    /// Rays per pixel along each axis (1 renders about four times faster than 2).
+    #[arg(long, default_value_t = 2)]
+    pub samples: u32,
     /// Replace an existing dataset in --out.
     #[arg(long)]
     pub overwrite: bool,

@@ -29,8 +29,11 @@ fn run(cli: args::Cli) -> anyhow::Result<()> {
         },
         args::Command::Dataset(a) => cmd::dataset::run(&a),
         args::Command::Read(a) => cmd::read::run(&a),
+        args::Command::Detect(a) => cmd::detect::run(&a),
+        args::Command::TrainDetector(a) => cmd::train::run(&a),
         args::Command::Bench(a) => match a.what {
             args::BenchWhat::Read(b) => cmd::bench::read(&b),
+            args::BenchWhat::Detect(b) => cmd::bench_detect::run(&b),
         },
     }
 }

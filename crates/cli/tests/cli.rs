@@ -466,3 +466,88 @@ fn read_batch_goes_on_past_bad_files() {
     }
     assert!(annotated.join("good.annotated.png").exists());
 }
+
+#[test]
+fn detect_finds_the_gauge_and_goes_on_past_bad_files() {
+    let dir = scratch("detectbatch");
+    let good = dir.join("wide.png");
+    let o = gaugebot(&[
+        "render",
+        "scene",
+        "--seed",
+        "11",
+        "--gauge",
+        "paper-type2",
+        "--view",
+        "wide",
+        "--lighting",
+        "indoor",
+        "--out",
+        s(&good),
+        "--truth",
+        s(&dir.join("truth.json")),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let truth: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("truth.json")).unwrap()).unwrap();
+    let expected: Vec<f64> = truth["gauges"][0]["bbox_px"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    let empty = dir.join("empty.jpg");
+    std::fs::write(&empty, b"").unwrap();
+    let text = dir.join("notes.png");
+    std::fs::write(&text, b"this is not an image").unwrap();
+    let annotated = dir.join("annotated");
+    let o = gaugebot(&[
+        "detect",
+        s(&empty),
+        s(&good),
+        s(&text),
+        s(&dir.join("missing.jpg")),
+        "--json",
+        "--annotate",
+        s(&annotated),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let lines: Vec<serde_json::Value> = stdout(&o)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 4, "{}", stdout(&o));
+    for i in [0, 2, 3] {
+        assert!(lines[i]["error"].is_string(), "{}", lines[i]);
+        assert_eq!(lines[i]["detections"].as_array().unwrap().len(), 0);
+    }
+    let found = lines[1]["detections"].as_array().unwrap();
+    assert!(lines[1]["time_ms"].as_f64().unwrap() > 0.0);
+    let best = &found
+        .first()
+        .unwrap_or_else(|| panic!("no gauge found: {}", lines[1]));
+    for key in ["bbox_px", "score", "gauge_type"] {
+        assert!(!best[key].is_null(), "missing {key}: {best}");
+    }
+    assert!(best["score"].as_f64().unwrap() >= 0.5);
+    let got: Vec<f64> = best["bbox_px"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    let inter_w =
+        ((got[0] + got[2]).min(expected[0] + expected[2]) - got[0].max(expected[0])).max(0.0);
+    let inter_h =
+        ((got[1] + got[3]).min(expected[1] + expected[3]) - got[1].max(expected[1])).max(0.0);
+    let inter = inter_w * inter_h;
+    let iou = inter / (got[2] * got[3] + expected[2] * expected[3] - inter);
+    assert!(
+        iou >= 0.5,
+        "box {got:?} vs truth {expected:?}: IoU {iou:.2}"
+    );
+    assert!(annotated.join("wide.detections.png").exists());
+    // A bad threshold is refused up front.
+    let o = gaugebot(&["detect", s(&good), "--threshold", "1.5"]);
+    assert_clean_failure(&o);
+}

@@ -1,7 +1,8 @@
 //! Datasets: folders of rendered images with one `labels.jsonl` line per image.
 //!
-//! - `detect`: wide 768x432 views from 1-5 m, gauges of random designs (and some built-in
-//!   types), negatives without any gauge, slight and serious occlusion, extra gauges.
+//! - `detect`: wide 768x432 views from 1-5 m (a tenth zoomed in), gauges of random designs
+//!   (and a quarter built-in types), negatives without any gauge, slight and serious
+//!   occlusion, extra gauges.
 //! - `read`: zoomed views after camera alignment, the dial filling most of the frame.
 
 use std::fs;
@@ -72,11 +73,17 @@ pub fn image_request(config: &DatasetConfig, index: usize) -> (u64, SceneRequest
     let mut request = SceneRequest::default();
     match config.task {
         Task::Detect => {
-            request.view = View::Wide;
+            // Mostly wide views; some zoomed ones so the detector also knows a gauge that
+            // fills the frame, as the servo meets it on its last steps.
+            request.view = if rng.chance(0.1) {
+                View::Zoomed
+            } else {
+                View::Wide
+            };
             request.gauge = match &config.gauge {
                 Some(spec) => GaugeChoice::Spec(Box::new(spec.clone())),
                 None if rng.chance(0.12) => GaugeChoice::Nothing,
-                None if rng.chance(0.1) && !config.read_types.is_empty() => {
+                None if rng.chance(0.25) && !config.read_types.is_empty() => {
                     GaugeChoice::Spec(Box::new(rng.pick(&config.read_types).clone()))
                 }
                 None => GaugeChoice::Random(config.families.clone()),

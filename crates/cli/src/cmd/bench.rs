@@ -196,7 +196,7 @@ fn summarise(
     }
 }
 
-fn quantile(sorted: &[f64], q: f64) -> f64 {
+pub(crate) fn quantile(sorted: &[f64], q: f64) -> f64 {
     if sorted.is_empty() {
         return f64::NAN;
     }
@@ -357,7 +357,7 @@ fn print_report(r: &Report) {
     }
 }
 
-fn progress(n: u64, quiet: bool) -> ProgressBar {
+pub(crate) fn progress(n: u64, quiet: bool) -> ProgressBar {
     let bar = if quiet {
         ProgressBar::hidden()
     } else {
@@ -371,6 +371,6 @@ fn progress(n: u64, quiet: bool) -> ProgressBar {
 }
 
 /// `testdata/real` of the source tree this binary was built from.
-fn default_data_dir() -> PathBuf {
+pub(crate) fn default_data_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../testdata/real")
 }

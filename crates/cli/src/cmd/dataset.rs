@@ -23,6 +23,9 @@ pub fn run(args: &DatasetArgs) -> anyhow::Result<()> {
             })
         })
         .collect::<anyhow::Result<Vec<_>>>()?;
+    if !(1..=8).contains(&args.samples) {
+        anyhow::bail!("--samples must be 1 to 8 rays per pixel axis");
+    }
     if args.count == 0 {
         anyhow::bail!("--count must be at least 1");
     }
@@ -34,12 +37,16 @@ pub fn run(args: &DatasetArgs) -> anyhow::Result<()> {
         count: args.count,
         seed: args.seed,
         gauge,
+        // The detector learns every built-in type; the reader only those with a template.
         read_types: gaugebot_gauge::builtins()
             .into_iter()
-            .filter(|s| matches!(s.template, Template::Drawn))
+            .filter(|s| args.task == TaskArg::Detect || matches!(s.template, Template::Drawn))
             .collect(),
         families,
-        render: RenderOptions::default(),
+        render: RenderOptions {
+            samples_per_axis: args.samples,
+            ..RenderOptions::default()
+        },
     };
     let bar = if args.quiet {
         ProgressBar::hidden()

@@ -1,10 +1,13 @@
 //! One module per subcommand.
 
 pub mod bench;
+pub mod bench_detect;
 pub mod dataset;
+pub mod detect;
 pub mod gauges;
 pub mod read;
 pub mod render;
+pub mod train;
 
 use std::path::Path;
 

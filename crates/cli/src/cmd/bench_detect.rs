@@ -1,0 +1,788 @@
+//! `gaugebot bench detect`: the detector on simulated test frames from seeds never trained on
+//! (ROC and the paper's Table II columns, occlusion as in Table III, designs held out of
+//! training), on the real photos, against the HOG-SVM baseline, and its speed.
+
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::Context;
+use gaugebot_detect::baseline::{HogSvmDetector, HogSvmOptions};
+use gaugebot_detect::boxes::BoxPx;
+use gaugebot_detect::eval::{FrameResult, GroundTruth, Roc, match_frame, point_at, roc};
+use gaugebot_detect::{DetectOptions, Detector};
+use gaugebot_read::decode::{DecodeLimits, load_rgb};
+use gaugebot_sim::dataset::{DatasetConfig, Task, image_request};
+use gaugebot_sim::{DesignFamily, GaugeTruth, Occlusion, RenderOptions, render_frame};
+use image::RgbImage;
+use rayon::prelude::*;
+use serde::Serialize;
+
+use super::bench::{default_data_dir, progress, quantile};
+use crate::args::BenchDetectArgs;
+
+/// Design families the committed detector was trained on; the others are held out.
+pub const TRAINING_FAMILIES: [DesignFamily; 4] = [
+    DesignFamily::PanelMeter,
+    DesignFamily::SquareMeter,
+    DesignFamily::Pressure,
+    DesignFamily::DarkFace,
+];
+
+/// Gauges smaller than this (pixels, shorter side) or less visible than a quarter do not
+/// count either way: the servo never needs them (it zooms in first).
+const MIN_COUNTED_SIDE_PX: f64 = 16.0;
+const MIN_COUNTED_VISIBLE: f64 = 0.25;
+/// The paper's false positive rates of Table II.
+const PAPER_FPRS: [f64; 7] = [0.005, 0.010, 0.015, 0.020, 0.025, 0.030, 0.035];
+
+#[derive(Serialize)]
+struct DetectorRow {
+    name: String,
+    tpr_at_fpr: Vec<(f64, f64)>,
+    tpr_at_threshold: f64,
+    false_positives_per_frame: f64,
+    median_ms: f64,
+    p95_ms: f64,
+}
+
+#[derive(Serialize)]
+struct HitRow {
+    set: String,
+    gauges: usize,
+    found: usize,
+    hit_rate: f64,
+    false_positives_per_frame: f64,
+    note: String,
+}
+
+#[derive(Serialize)]
+struct Report {
+    frames: usize,
+    gauges: usize,
+    threshold: f32,
+    detectors: Vec<DetectorRow>,
+    hits: Vec<HitRow>,
+    by_size: Vec<HitRow>,
+}
+
+struct TestFrame {
+    image: RgbImage,
+    truths: Vec<GaugeTruth>,
+}
+
+/// Runs the benchmark and prints its tables.
+pub fn run(args: &BenchDetectArgs) -> anyhow::Result<()> {
+    let detector = super::detect::load_detector(args.weights.as_deref(), DetectOptions::default())?;
+    let threshold = detector.options().threshold;
+    let n = args.count.max(4);
+    let builtins = gaugebot_gauge::builtins();
+    let seen = DatasetConfig {
+        task: Task::Detect,
+        count: n,
+        seed: args.seed,
+        gauge: None,
+        read_types: builtins,
+        families: TRAINING_FAMILIES.to_vec(),
+        render: RenderOptions::default(),
+    };
+    let held_out: Vec<DesignFamily> = DesignFamily::ALL
+        .iter()
+        .copied()
+        .filter(|f| !TRAINING_FAMILIES.contains(f))
+        .collect();
+    let unseen = DatasetConfig {
+        count: n / 2,
+        seed: args.seed ^ 0x5eed,
+        read_types: Vec::new(),
+        families: held_out.clone(),
+        ..seen.clone()
+    };
+    let bar = progress((n + n / 2 + 2 * (n / 4)) as u64, args.quiet);
+    let render = |config: &DatasetConfig, count: usize, occlusion: Option<Occlusion>, salt: u64| {
+        (0..count)
+            .map(|i| {
+                let (seed, mut request) = image_request(config, i);
+                let seed = seed ^ salt;
+                if let Some(o) = occlusion {
+                    request.occlusion = Some(o);
+                    request.view = gaugebot_sim::View::Wide;
+                    if matches!(request.gauge, gaugebot_sim::GaugeChoice::Nothing) {
+                        request.gauge = gaugebot_sim::GaugeChoice::Random(config.families.clone());
+                    }
+                }
+                let frame = render_frame(seed, &request, &config.render)?;
+                bar.inc(1);
+                Ok(TestFrame {
+                    image: frame.image,
+                    truths: frame.truth.gauges,
+                })
+            })
+            .collect::<anyhow::Result<Vec<_>>>()
+    };
+    let seen_frames = render(&seen, n, None, 0)?;
+    let unseen_frames = render(&unseen, n / 2, None, 0)?;
+    let slight = render(&seen, n / 4, Some(Occlusion::Slight), 0x51)?;
+    let serious = render(&seen, n / 4, Some(Occlusion::Serious), 0x5e)?;
+    bar.finish_and_clear();
+
+    let (seen_results, times) = run_detector(&detector, &seen_frames);
+    let seen_roc = roc(&seen_results);
+    let mut detectors = vec![row(
+        "YOLOv3-tiny-dw (ours)",
+        &seen_roc,
+        &seen_results,
+        threshold,
+        &times,
+    )];
+    let mut curves = vec![("YOLOv3-tiny-dw", seen_roc.clone())];
+
+    let mut hits = Vec::new();
+    let at = |results: &[FrameResult]| point_at(results, threshold);
+    let p = at(&seen_results);
+    hits.push(hit_row(
+        "simulated, training designs",
+        &seen_results,
+        p.fpr,
+        threshold,
+        "",
+    ));
+    let (unseen_results, _) = run_detector(&detector, &unseen_frames);
+    let families: Vec<&str> = held_out.iter().map(|f| f.name()).collect();
+    hits.push(hit_row(
+        "simulated, held-out designs",
+        &unseen_results,
+        at(&unseen_results).fpr,
+        threshold,
+        &format!("families never trained on: {}", families.join(", ")),
+    ));
+    for (name, frames) in [
+        ("slight occlusion", &slight),
+        ("serious occlusion", &serious),
+    ] {
+        let (results, _) = run_detector_with(&detector, frames, occluded_truths);
+        let hidden: Vec<f64> = frames
+            .iter()
+            .flat_map(|f| f.truths.iter().filter(|t| t.occluded_fraction > 0.0))
+            .map(|t| t.occluded_fraction)
+            .collect();
+        let mean_hidden = hidden.iter().sum::<f64>() / hidden.len().max(1) as f64;
+        hits.push(hit_row(
+            name,
+            &results,
+            at(&results).fpr,
+            threshold,
+            &format!(
+                "occluded gauges only, mean hidden share {:.0} %",
+                mean_hidden * 100.0
+            ),
+        ));
+    }
+    let data_dir = args.data.clone().unwrap_or_else(default_data_dir);
+    hits.extend(real_rows(&detector, &data_dir, threshold)?);
+    let composites = composite_frames(&data_dir, &seen, n / 4, args.quiet)?;
+    let (results, _) = run_detector(&detector, &composites);
+    hits.push(hit_row(
+        "real gauges in wide views",
+        &results,
+        at(&results).fpr,
+        threshold,
+        "real photos, 30-160 px, pasted (round mask) into rendered scenes without gauges",
+    ));
+
+    let by_size = size_rows(&seen_results, threshold);
+
+    if !args.no_baseline {
+        let train_config = DatasetConfig {
+            count: (n / 2).max(20),
+            seed: args.seed ^ 0xba5e,
+            ..seen.clone()
+        };
+        let bar = progress(train_config.count as u64, args.quiet);
+        let training: Vec<(RgbImage, Vec<BoxPx>)> = (0..train_config.count)
+            .map(|i| {
+                let (seed, request) = image_request(&train_config, i);
+                let frame = render_frame(seed, &request, &train_config.render)?;
+                bar.inc(1);
+                let boxes = frame
+                    .truth
+                    .gauges
+                    .iter()
+                    .filter(|t| counted(t))
+                    .map(truth_box)
+                    .collect();
+                Ok((frame.image, boxes))
+            })
+            .collect::<anyhow::Result<_>>()?;
+        bar.finish_and_clear();
+        let hog = HogSvmDetector::train(&training, HogSvmOptions::default(), &|msg| {
+            if !args.quiet {
+                eprintln!("HOG-SVM: {msg}");
+            }
+        })?;
+        let mut results = Vec::new();
+        let mut times = Vec::new();
+        for f in &seen_frames {
+            let began = Instant::now();
+            let dets = hog.detect_scored(&f.image, -1.0);
+            times.push(began.elapsed().as_secs_f64() * 1e3);
+            results.push(FrameResult {
+                // The SVM's margin through a logistic, so the same thresholds sweep it.
+                detections: dets
+                    .into_iter()
+                    .map(|(b, s)| (b, 1.0 / (1.0 + (-s).exp())))
+                    .collect(),
+                truths: truths_of(&f.truths),
+            });
+        }
+        let hog_roc = roc(&results);
+        detectors.push(row(
+            "HOG + linear SVM (baseline)",
+            &hog_roc,
+            &results,
+            0.5,
+            &times,
+        ));
+        curves.push(("HOG-SVM", hog_roc));
+    }
+
+    let report = Report {
+        frames: seen_frames.len(),
+        gauges: seen_roc.positives,
+        threshold,
+        detectors,
+        hits,
+        by_size,
+    };
+    if let Some(parent) = args.roc_png.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent)?;
+    }
+    plot::write_roc(&curves, &args.roc_png)
+        .with_context(|| format!("cannot write {}", args.roc_png.display()))?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print_report(&report);
+        println!("\nROC curve: {}", args.roc_png.display());
+    }
+    Ok(())
+}
+
+fn counted(t: &GaugeTruth) -> bool {
+    t.visible_fraction >= MIN_COUNTED_VISIBLE
+        && t.bbox_px[2].min(t.bbox_px[3]) >= MIN_COUNTED_SIDE_PX
+}
+
+fn truth_box(t: &GaugeTruth) -> BoxPx {
+    BoxPx::from_xywh(t.bbox_px.map(|v| v as f32))
+}
+
+fn truths_of(truths: &[GaugeTruth]) -> Vec<GroundTruth> {
+    truths
+        .iter()
+        .map(|t| GroundTruth {
+            bbox: truth_box(t),
+            difficult: !counted(t),
+        })
+        .collect()
+}
+
+/// In the occlusion sets only the occluded gauges count (still in frame, at least 16 px).
+fn occluded_truths(truths: &[GaugeTruth]) -> Vec<GroundTruth> {
+    truths
+        .iter()
+        .map(|t| GroundTruth {
+            bbox: truth_box(t),
+            difficult: !(t.occluded_fraction > 0.0
+                && t.bbox_px[2].min(t.bbox_px[3]) >= MIN_COUNTED_SIDE_PX),
+        })
+        .collect()
+}
+
+fn run_detector(detector: &Detector, frames: &[TestFrame]) -> (Vec<FrameResult>, Vec<f64>) {
+    run_detector_with(detector, frames, truths_of)
+}
+
+fn run_detector_with(
+    detector: &Detector,
+    frames: &[TestFrame],
+    truths: fn(&[GaugeTruth]) -> Vec<GroundTruth>,
+) -> (Vec<FrameResult>, Vec<f64>) {
+    let mut results = Vec::new();
+    let mut times = Vec::new();
+    for f in frames {
+        let began = Instant::now();
+        let dets = detector.detect_scored(&f.image, 0.01);
+        times.push(began.elapsed().as_secs_f64() * 1e3);
+        results.push(FrameResult {
+            detections: dets.iter().map(|d| (d.bbox_px, d.score)).collect(),
+            truths: truths(&f.truths),
+        });
+    }
+    (results, times)
+}
+
+fn row(
+    name: &str,
+    roc: &Roc,
+    results: &[FrameResult],
+    threshold: f32,
+    times: &[f64],
+) -> DetectorRow {
+    let mut sorted = times.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let p = point_at(results, threshold);
+    DetectorRow {
+        name: name.into(),
+        tpr_at_fpr: PAPER_FPRS.iter().map(|&f| (f, roc.tpr_at_fpr(f))).collect(),
+        tpr_at_threshold: p.tpr,
+        false_positives_per_frame: p.fpr,
+        median_ms: quantile(&sorted, 0.5),
+        p95_ms: quantile(&sorted, 0.95),
+    }
+}
+
+fn hit_row(set: &str, results: &[FrameResult], fpr: f64, threshold: f32, note: &str) -> HitRow {
+    let (mut gauges, mut found) = (0, 0);
+    for f in results {
+        let m = match_frame(f, threshold);
+        for (t, hit) in f.truths.iter().zip(&m.found) {
+            if !t.difficult {
+                gauges += 1;
+                found += usize::from(*hit);
+            }
+        }
+    }
+    HitRow {
+        set: set.into(),
+        gauges,
+        found,
+        hit_rate: found as f64 / gauges.max(1) as f64,
+        false_positives_per_frame: fpr,
+        note: note.into(),
+    }
+}
+
+/// Hit rates by gauge size (shorter side of the box in the 768x432 frame).
+fn size_rows(results: &[FrameResult], threshold: f32) -> Vec<HitRow> {
+    let bins = [
+        (16.0, 40.0),
+        (40.0, 100.0),
+        (100.0, 200.0),
+        (200.0, 10_000.0),
+    ];
+    bins.iter()
+        .map(|&(lo, hi)| {
+            let binned: Vec<FrameResult> = results
+                .iter()
+                .map(|f| FrameResult {
+                    detections: f.detections.clone(),
+                    truths: f
+                        .truths
+                        .iter()
+                        .map(|t| {
+                            let side = t.bbox.w.min(t.bbox.h);
+                            GroundTruth {
+                                bbox: t.bbox,
+                                difficult: t.difficult || side < lo || side >= hi,
+                            }
+                        })
+                        .collect(),
+                })
+                .collect();
+            let label = if hi > 1000.0 {
+                format!("{lo:.0} px and larger")
+            } else {
+                format!("{lo:.0}-{hi:.0} px")
+            };
+            hit_row(&label, &binned, f64::NAN, threshold, "")
+        })
+        .collect()
+}
+
+/// The real photos: each is a close-up in which the dial fills the frame, so the truth is
+/// the whole image (the crops are cut tight around the dial).
+fn real_rows(detector: &Detector, dir: &Path, threshold: f32) -> anyhow::Result<Vec<HitRow>> {
+    let limits = DecodeLimits::default();
+    let mut rows = Vec::new();
+    let sets = [
+        (
+            "real psi-200 photos",
+            dir.join("intel-psi-gauge/images"),
+            "gauge-",
+        ),
+        (
+            "real water-meter dial crops",
+            dir.join("jomjol-dials/images"),
+            "",
+        ),
+    ];
+    for (name, folder, prefix) in sets {
+        let mut files: Vec<_> = std::fs::read_dir(&folder)
+            .with_context(|| format!("cannot list {}", folder.display()))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| {
+                let stem = p
+                    .file_stem()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_default();
+                stem.starts_with(prefix) && !stem.contains("calibration") && !stem.contains("lines")
+            })
+            .collect();
+        files.sort();
+        let results: Vec<FrameResult> = files
+            .par_iter()
+            .filter_map(|p| load_rgb(p, &limits).ok())
+            .map(|image| {
+                let (w, h) = (image.width() as f32, image.height() as f32);
+                let dets = detector.detect_scored(&image, 0.01);
+                FrameResult {
+                    detections: dets.iter().map(|d| (d.bbox_px, d.score)).collect(),
+                    truths: vec![GroundTruth {
+                        bbox: BoxPx::from_xywh([0.0, 0.0, w, h]),
+                        difficult: false,
+                    }],
+                }
+            })
+            .collect();
+        let fpr = point_at(&results, threshold).fpr;
+        rows.push(hit_row(
+            name,
+            &results,
+            fpr,
+            threshold,
+            "close-ups: the dial fills the frame (truth = whole image)",
+        ));
+    }
+    Ok(rows)
+}
+
+/// Wide views with a real gauge in them: rendered scenes without any gauge, each with one
+/// real photo (a psi-200 photo or a water-meter dial crop) pasted at 30-160 px through a
+/// round mask. Tests that the detector knows real gauges at the sizes of a wide view.
+fn composite_frames(
+    dir: &Path,
+    config: &DatasetConfig,
+    count: usize,
+    quiet: bool,
+) -> anyhow::Result<Vec<TestFrame>> {
+    let limits = DecodeLimits::default();
+    let mut sources: Vec<RgbImage> = Vec::new();
+    for name in ["gauge-1.jpg", "gauge-2.jpg"] {
+        sources.push(load_rgb(
+            &dir.join("intel-psi-gauge/images").join(name),
+            &limits,
+        )?);
+    }
+    let mut dials: Vec<_> = std::fs::read_dir(dir.join("jomjol-dials/images"))
+        .context("cannot list the dial crops")?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .collect();
+    dials.sort();
+    for p in dials.iter().step_by(25) {
+        if let Ok(img) = load_rgb(p, &limits) {
+            sources.push(img);
+        }
+    }
+    let bar = progress(count as u64, quiet);
+    let mut frames = Vec::new();
+    for i in 0..count {
+        let (seed, mut request) = image_request(config, i);
+        request.gauge = gaugebot_sim::GaugeChoice::Nothing;
+        request.extra_gauges = 0;
+        request.view = gaugebot_sim::View::Wide;
+        let frame = render_frame(seed ^ 0xc0, &request, &config.render)?;
+        let mut rng = gaugebot_sim::rng::Rng::new(seed);
+        let src = &sources[i % sources.len()];
+        let side = rng.range(30.0, 160.0);
+        let (fw, fh) = (frame.image.width() as f64, frame.image.height() as f64);
+        let x0 = rng.range(0.0, fw - side);
+        let y0 = rng.range(0.0, fh - side);
+        let mut image = frame.image;
+        paste_round(&mut image, src, [x0, y0, side]);
+        let truth = GaugeTruth {
+            bbox_px: [x0, y0, side, side],
+            visible_fraction: 1.0,
+            ..frame_truth_template()
+        };
+        frames.push(TestFrame {
+            image,
+            truths: vec![truth],
+        });
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    Ok(frames)
+}
+
+/// Pastes `src`, scaled to `side` pixels, with its inscribed circle as the mask.
+fn paste_round(dst: &mut RgbImage, src: &RgbImage, [x0, y0, side]: [f64; 3]) {
+    let (sw, sh) = (src.width() as f64, src.height() as f64);
+    let r = side / 2.0;
+    let (cx, cy) = (x0 + r, y0 + r);
+    for y in (y0.floor() as u32)..((y0 + side).ceil() as u32).min(dst.height()) {
+        for x in (x0.floor() as u32)..((x0 + side).ceil() as u32).min(dst.width()) {
+            let (px, py) = (x as f64 + 0.5, y as f64 + 0.5);
+            let d = ((px - cx).powi(2) + (py - cy).powi(2)).sqrt();
+            let alpha = (r - d + 0.5).clamp(0.0, 1.0);
+            if alpha <= 0.0 {
+                continue;
+            }
+            // Box-averaged sample of the source footprint.
+            let (u0, v0) = ((px - 0.5 - x0) / side * sw, (py - 0.5 - y0) / side * sh);
+            let (u1, v1) = ((px + 0.5 - x0) / side * sw, (py + 0.5 - y0) / side * sh);
+            let mut acc = [0f64; 3];
+            let mut n = 0f64;
+            let (ua, ub) = (
+                u0.floor().max(0.0) as u32,
+                (u1.ceil() as u32).min(src.width()).max(1),
+            );
+            let (va, vb) = (
+                v0.floor().max(0.0) as u32,
+                (v1.ceil() as u32).min(src.height()).max(1),
+            );
+            for v in va..vb.max(va + 1).min(src.height()) {
+                for u in ua..ub.max(ua + 1).min(src.width()) {
+                    let p = src.get_pixel(u, v).0;
+                    for c in 0..3 {
+                        acc[c] += p[c] as f64;
+                    }
+                    n += 1.0;
+                }
+            }
+            if n == 0.0 {
+                continue;
+            }
+            let under = dst.get_pixel(x, y).0;
+            let mut out = [0u8; 3];
+            for c in 0..3 {
+                out[c] = (alpha * acc[c] / n + (1.0 - alpha) * under[c] as f64).round() as u8;
+            }
+            dst.put_pixel(x, y, image::Rgb(out));
+        }
+    }
+}
+
+/// A truth record for a pasted gauge (only the box and visibility are used).
+fn frame_truth_template() -> GaugeTruth {
+    GaugeTruth {
+        gauge_type: "gauge".into(),
+        bbox_px: [0.0; 4],
+        center_px: [0.0; 2],
+        value: 0.0,
+        visible_fraction: 1.0,
+        occluded_fraction: 0.0,
+        image_from_face: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+        image_from_face_rms_px: 0.0,
+        face_size_px: 0,
+        pointer_angle_deg: 0.0,
+        housing_bbox_px: [0.0; 4],
+        distance_m: 0.0,
+        view_angle_deg: 0.0,
+    }
+}
+
+fn print_report(r: &Report) {
+    println!(
+        "Detection, {} simulated wide frames (768x432, seeds never trained on), {} gauges counted",
+        r.frames, r.gauges
+    );
+    println!(
+        "(false positive rate = false detections per frame; PASCAL VOC matching, IoU >= 0.5)\n"
+    );
+    print!("{:<30}", "TPR % at FPR");
+    for f in PAPER_FPRS {
+        print!(" {f:>6.3}");
+    }
+    println!(" | TPR@{:.1} FP/frame  median ms  p95 ms", r.threshold);
+    for d in &r.detectors {
+        print!("{:<30}", d.name);
+        for (_, t) in &d.tpr_at_fpr {
+            print!(" {:>6.2}", t * 100.0);
+        }
+        println!(
+            " | {:>7.2} {:>8.4} {:>10.1} {:>7.1}",
+            d.tpr_at_threshold * 100.0,
+            d.false_positives_per_frame,
+            d.median_ms,
+            d.p95_ms
+        );
+    }
+    println!("\nHit rates at score {:.1}:", r.threshold);
+    println!(
+        "{:<32} {:>7} {:>7} {:>8} {:>9}  note",
+        "set", "gauges", "found", "hit %", "FP/frame"
+    );
+    for h in &r.hits {
+        println!(
+            "{:<32} {:>7} {:>7} {:>8.2} {:>9.4}  {}",
+            h.set,
+            h.gauges,
+            h.found,
+            h.hit_rate * 100.0,
+            h.false_positives_per_frame,
+            h.note
+        );
+    }
+    println!("\nBy gauge size (training designs):");
+    for h in &r.by_size {
+        println!(
+            "{:<32} {:>7} {:>7} {:>8.2}",
+            h.set,
+            h.gauges,
+            h.found,
+            h.hit_rate * 100.0
+        );
+    }
+}
+
+mod plot {
+    //! The ROC curves as a PNG.
+
+    use std::path::Path;
+
+    use gaugebot_detect::eval::Roc;
+    use tiny_skia::{Color, Paint, PathBuilder, Pixmap, Rect, Stroke, Transform};
+
+    /// Plot range: false positives per frame 0..0.1, TPR 0.5..1.
+    const FPR_MAX: f64 = 0.1;
+    const TPR_MIN: f64 = 0.5;
+
+    pub fn write_roc(curves: &[(&str, Roc)], path: &Path) -> anyhow::Result<()> {
+        let (w, h) = (640u32, 480u32);
+        let (left, right, top, bottom) = (70.0f32, 20.0f32, 20.0f32, 60.0f32);
+        let mut pm = Pixmap::new(w, h).ok_or_else(|| anyhow::anyhow!("pixmap"))?;
+        pm.fill(Color::WHITE);
+        let pw = w as f32 - left - right;
+        let ph = h as f32 - top - bottom;
+        let to_px = |fpr: f64, tpr: f64| {
+            (
+                left + (fpr / FPR_MAX).clamp(0.0, 1.0) as f32 * pw,
+                top + (1.0 - ((tpr - TPR_MIN) / (1.0 - TPR_MIN)).clamp(0.0, 1.0)) as f32 * ph,
+            )
+        };
+        let mut grid = Paint::default();
+        grid.set_color_rgba8(220, 220, 220, 255);
+        let mut ink = Paint::default();
+        ink.set_color_rgba8(0, 0, 0, 255);
+        for i in 0..=10 {
+            let (x, _) = to_px(FPR_MAX * i as f64 / 10.0, 1.0);
+            let (_, y) = to_px(0.0, TPR_MIN + (1.0 - TPR_MIN) * i as f64 / 10.0);
+            line(&mut pm, (x, top), (x, top + ph), &grid, 1.0);
+            line(&mut pm, (left, y), (left + pw, y), &grid, 1.0);
+            label(
+                &mut pm,
+                &format!("{:.2}", FPR_MAX * i as f64 / 10.0),
+                x,
+                top + ph + 16.0,
+            );
+            label(
+                &mut pm,
+                &format!("{:.2}", TPR_MIN + (1.0 - TPR_MIN) * i as f64 / 10.0),
+                left - 30.0,
+                y,
+            );
+        }
+        if let Some(r) = Rect::from_xywh(left, top, pw, ph) {
+            let p = PathBuilder::from_rect(r);
+            pm.stroke_path(
+                &p,
+                &ink,
+                &Stroke {
+                    width: 1.5,
+                    ..Stroke::default()
+                },
+                Transform::identity(),
+                None,
+            );
+        }
+        let colours = [(200u8, 30u8, 30u8), (30, 80, 200), (30, 150, 60)];
+        label(
+            &mut pm,
+            "false positives per frame",
+            left + pw / 2.0,
+            h as f32 - 18.0,
+        );
+        label(&mut pm, "TPR", 18.0, top + ph / 2.0);
+        for (k, (name, roc)) in curves.iter().enumerate() {
+            let (r, g, b) = colours[k % colours.len()];
+            let mut paint = Paint::default();
+            paint.set_color_rgba8(r, g, b, 255);
+            paint.anti_alias = true;
+            let mut pb = PathBuilder::new();
+            let mut first = true;
+            let mut pts: Vec<(f64, f64)> = roc.points.iter().map(|p| (p.fpr, p.tpr)).collect();
+            pts.insert(0, (0.0, pts.first().map_or(0.0, |p| p.1)));
+            for (fpr, tpr) in pts {
+                let (x, y) = to_px(fpr, tpr);
+                if first {
+                    pb.move_to(x, y);
+                    first = false;
+                } else {
+                    pb.line_to(x, y);
+                }
+            }
+            if let Some(p) = pb.finish() {
+                pm.stroke_path(
+                    &p,
+                    &paint,
+                    &Stroke {
+                        width: 2.5,
+                        ..Stroke::default()
+                    },
+                    Transform::identity(),
+                    None,
+                );
+            }
+            // Legend swatch.
+            let ly = top + 20.0 + 22.0 * k as f32;
+            line(
+                &mut pm,
+                (left + pw - 190.0, ly),
+                (left + pw - 160.0, ly),
+                &paint,
+                4.0,
+            );
+            label(&mut pm, name, left + pw - 85.0, ly);
+        }
+        pm.save_png(path)?;
+        Ok(())
+    }
+
+    fn line(pm: &mut Pixmap, a: (f32, f32), b: (f32, f32), paint: &Paint, width: f32) {
+        let mut pb = PathBuilder::new();
+        pb.move_to(a.0, a.1);
+        pb.line_to(b.0, b.1);
+        if let Some(p) = pb.finish() {
+            pm.stroke_path(
+                &p,
+                paint,
+                &Stroke {
+                    width,
+                    ..Stroke::default()
+                },
+                Transform::identity(),
+                None,
+            );
+        }
+    }
+
+    fn label(pm: &mut Pixmap, text: &str, x: f32, y: f32) {
+        let mut paint = Paint::default();
+        paint.set_color_rgba8(60, 60, 60, 255);
+        paint.anti_alias = true;
+        if let Some(p) = gaugebot_gauge::face::text_path(
+            gaugebot_gauge::spec::FontFamily::Sans,
+            text,
+            [x as f64, y as f64],
+            9.0,
+        ) {
+            pm.fill_path(
+                &p,
+                &paint,
+                tiny_skia::FillRule::Winding,
+                Transform::identity(),
+                None,
+            );
+        }
+    }
+}

@@ -1,0 +1,162 @@
+//! `gaugebot detect`: find gauges in each image; a bad file gives its own error line and the
+//! batch goes on.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::Context;
+use gaugebot_detect::{DetectOptions, Detection, Detector};
+use gaugebot_read::decode::{DecodeLimits, load_rgb};
+use serde::Serialize;
+
+use crate::args::DetectArgs;
+
+/// Where the committed weights are: `$GAUGEBOT_DETECTOR`, else `models/detector.gbdw` in the
+/// working directory, else in the source tree this binary was built from.
+pub fn default_weights() -> PathBuf {
+    if let Some(p) = std::env::var_os("GAUGEBOT_DETECTOR") {
+        return PathBuf::from(p);
+    }
+    let local = PathBuf::from("models/detector.gbdw");
+    if local.exists() {
+        return local;
+    }
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/detector.gbdw")
+}
+
+/// Loads the detector of `--weights` or the default.
+pub fn load_detector(weights: Option<&Path>, options: DetectOptions) -> anyhow::Result<Detector> {
+    let path = weights
+        .map(Path::to_path_buf)
+        .unwrap_or_else(default_weights);
+    Detector::load(&path, options)
+        .with_context(|| format!("cannot load the detector from {}", path.display()))
+}
+
+#[derive(Serialize)]
+struct JsonDetection {
+    bbox_px: [f32; 4],
+    score: f32,
+    gauge_type: String,
+    type_probability: f32,
+}
+
+#[derive(Serialize)]
+struct Line {
+    file: String,
+    detections: Vec<JsonDetection>,
+    time_ms: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    error: Option<String>,
+}
+
+/// Detects in every image and prints one line each.
+pub fn run(args: &DetectArgs) -> anyhow::Result<()> {
+    if !(0.0..=1.0).contains(&args.threshold) {
+        anyhow::bail!("--threshold must be within 0..1");
+    }
+    let detector = load_detector(
+        args.weights.as_deref(),
+        DetectOptions {
+            threshold: args.threshold,
+            ..DetectOptions::default()
+        },
+    )?;
+    if let Some(dir) = &args.annotate {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    let limits = DecodeLimits::default();
+    let stdout = std::io::stdout();
+    let mut out = stdout.lock();
+    for path in &args.images {
+        let file = path.display().to_string();
+        let line = match load_rgb(path, &limits) {
+            Err(e) => Line {
+                file,
+                detections: Vec::new(),
+                time_ms: 0.0,
+                error: Some(format!("{e:#}")),
+            },
+            Ok(image) => {
+                let began = Instant::now();
+                let found = detector.detect(&image);
+                let time_ms = began.elapsed().as_secs_f64() * 1e3;
+                if let Some(dir) = &args.annotate {
+                    let drawn = draw(&image, &found);
+                    let stem = path
+                        .file_stem()
+                        .map(|s| s.to_string_lossy().into_owned())
+                        .unwrap_or_else(|| "image".into());
+                    super::save_image(&drawn, &dir.join(format!("{stem}.detections.png")))?;
+                }
+                Line {
+                    file,
+                    detections: found.iter().map(json_of).collect(),
+                    time_ms,
+                    error: None,
+                }
+            }
+        };
+        if args.json {
+            writeln!(out, "{}", serde_json::to_string(&line)?)?;
+        } else if let Some(e) = &line.error {
+            writeln!(out, "{}\terror\t{e}", line.file)?;
+        } else {
+            let boxes: Vec<String> = line
+                .detections
+                .iter()
+                .map(|d| {
+                    let [x, y, w, h] = d.bbox_px;
+                    format!(
+                        "{} {:.2} [{x:.0} {y:.0} {w:.0} {h:.0}]",
+                        d.gauge_type, d.score
+                    )
+                })
+                .collect();
+            writeln!(
+                out,
+                "{}\t{} found\t{:.1} ms\t{}",
+                line.file,
+                line.detections.len(),
+                line.time_ms,
+                boxes.join("; ")
+            )?;
+        }
+    }
+    Ok(())
+}
+
+fn json_of(d: &Detection) -> JsonDetection {
+    JsonDetection {
+        bbox_px: d.bbox_px.xywh().map(|v| (v * 10.0).round() / 10.0),
+        score: (d.score * 1e4).round() / 1e4,
+        gauge_type: d.gauge_type.clone(),
+        type_probability: (d.type_probability * 1e4).round() / 1e4,
+    }
+}
+
+/// The image with each detection's box and label drawn.
+pub fn draw(image: &image::RgbImage, found: &[Detection]) -> image::RgbImage {
+    let mut out = image.clone();
+    for d in found {
+        let b = d.bbox_px;
+        let colour = image::Rgb([40, 255, 60]);
+        let (x0, y0) = (b.x.max(0.0) as u32, b.y.max(0.0) as u32);
+        let x1 = ((b.x + b.w) as u32).min(out.width().saturating_sub(1));
+        let y1 = ((b.y + b.h) as u32).min(out.height().saturating_sub(1));
+        for t in 0..2u32 {
+            for x in x0..=x1 {
+                for y in [y0.saturating_add(t).min(y1), y1.saturating_sub(t).max(y0)] {
+                    out.put_pixel(x, y, colour);
+                }
+            }
+            for y in y0..=y1 {
+                for x in [x0.saturating_add(t).min(x1), x1.saturating_sub(t).max(x0)] {
+                    out.put_pixel(x, y, colour);
+                }
+            }
+        }
+    }
+    out
+}

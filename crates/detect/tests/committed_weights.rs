@@ -1,0 +1,99 @@
+//! The committed detector on fixed simulator scenes and on real photos.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly on bad fixtures
+
+use std::path::{Path, PathBuf};
+
+use gaugebot_detect::boxes::{BoxPx, iou};
+use gaugebot_detect::weights::DetectorWeights;
+use gaugebot_detect::{DetectOptions, Detector};
+use gaugebot_sim::{GaugeChoice, LightingScene, RenderOptions, SceneRequest, View, render_frame};
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn detector() -> Detector {
+    Detector::load(
+        &repo().join("models/detector.gbdw"),
+        DetectOptions::default(),
+    )
+    .unwrap()
+}
+
+#[test]
+fn the_committed_weights_load_with_every_builtin_type_as_a_class() {
+    let w = DetectorWeights::load(&repo().join("models/detector.gbdw")).unwrap();
+    assert_eq!(w.classes[0], "gauge");
+    for name in gaugebot_gauge::builtin_names() {
+        assert!(w.classes.contains(&name), "no class {name}");
+    }
+    let d = detector();
+    assert_eq!(d.classes(), &w.classes[..]);
+}
+
+/// Fixed wide views, one gauge each, of the kinds camera alignment starts from.
+#[test]
+fn fixed_wide_scenes_give_the_gauge_box() {
+    let d = detector();
+    let cases: [(u64, &str, f64, LightingScene); 6] = [
+        (101, "paper-type1", 1.5, LightingScene::Indoor),
+        (102, "paper-type2", 2.5, LightingScene::Morning),
+        (103, "paper-type3", 3.0, LightingScene::Noon),
+        (104, "psi-200", 2.0, LightingScene::Afternoon),
+        (105, "paper-type2", 1.2, LightingScene::Indoor),
+        (106, "paper-type3", 2.0, LightingScene::Morning),
+    ];
+    let mut failures = Vec::new();
+    for (seed, gauge, distance_m, lighting) in cases {
+        let request = SceneRequest {
+            gauge: GaugeChoice::Spec(Box::new(gaugebot_gauge::builtin(gauge).unwrap())),
+            lighting: Some(lighting),
+            view: View::Wide,
+            distance_m: Some(distance_m),
+            ..SceneRequest::default()
+        };
+        let frame = render_frame(seed, &request, &RenderOptions::default()).unwrap();
+        let truth = &frame.truth.gauges[0];
+        let expected = BoxPx::from_xywh(truth.bbox_px.map(|v| v as f32));
+        let found = d.detect(&frame.image);
+        let best = found
+            .iter()
+            .map(|f| iou(&f.bbox_px, &expected))
+            .fold(0.0, f32::max);
+        let false_alarms = found
+            .iter()
+            .filter(|f| iou(&f.bbox_px, &expected) < 0.5)
+            .count();
+        if best < 0.5 || false_alarms > 0 {
+            failures.push(format!(
+                "seed {seed} {gauge}: truth {:?}, found {:?}",
+                expected.xywh(),
+                found
+                    .iter()
+                    .map(|f| (f.bbox_px.xywh(), f.score))
+                    .collect::<Vec<_>>()
+            ));
+        }
+    }
+    assert!(failures.is_empty(), "{failures:#?}");
+}
+
+/// Real close-ups (the gauge fills the frame): the box covers most of the frame.
+#[test]
+fn real_psi_gauge_photos_are_found() {
+    let d = detector();
+    for name in ["gauge-1.jpg", "gauge-2.jpg"] {
+        let path = repo()
+            .join("testdata/real/intel-psi-gauge/images")
+            .join(name);
+        let image = image::open(&path).unwrap().to_rgb8();
+        let whole = BoxPx::from_xywh([0.0, 0.0, image.width() as f32, image.height() as f32]);
+        let found = d.detect(&image);
+        let best = found
+            .iter()
+            .map(|f| iou(&f.bbox_px, &whole))
+            .fold(0.0, f32::max);
+        assert!(best >= 0.5, "{name}: {found:?}");
+    }
+}

@@ -1,0 +1,272 @@
+//! The YOLOv3 loss: each gauge is assigned to the anchor (of six, over both scales) whose
+//! shape fits it best and to the cell holding its centre; that prediction learns the box
+//! (logistic centre offsets, log-size ratios) and the class; every other prediction learns
+//! "no object", except those already overlapping a gauge by IoU 0.5 (ignored, as in YOLOv3).
+
+use burn::prelude::*;
+use burn::tensor::TensorData;
+use burn::tensor::activation::{log_sigmoid, log_softmax};
+use gaugebot_detect::anchors::shape_iou;
+use gaugebot_detect::arch::{ANCHORS_PER_SCALE, STRIDES, values_per_anchor};
+use gaugebot_detect::boxes::{BoxPx, iou};
+
+use crate::data::LabelledBox;
+
+/// A prediction overlapping a gauge by more than this is not punished as a false one.
+pub const IGNORE_IOU: f32 = 0.5;
+
+/// Targets of one output scale, flattened in the network's `[batch, anchor, y, x]` order.
+#[derive(Debug, Clone, Default)]
+pub struct ScaleTargets {
+    /// Objectness target, 0 or 1.
+    pub objectness: Vec<f32>,
+    /// Weight of the objectness term (0 where ignored).
+    pub objectness_weight: Vec<f32>,
+    /// Box targets tx, ty (offsets in the cell, 0..1), tw, th (log size ratios).
+    pub box_targets: [Vec<f32>; 4],
+    /// Weight of the box terms: `2 - relative area` at assigned predictions, 0 elsewhere.
+    pub box_weight: Vec<f32>,
+    /// One-hot classes, `[batch, anchor, class, y, x]`.
+    pub class_one_hot: Vec<f32>,
+    /// Number of assigned predictions.
+    pub positives: usize,
+}
+
+/// The loss terms of a batch, summed over predictions and divided by the batch size.
+pub struct LossTerms {
+    /// Box regression.
+    pub boxes: Tensor<1>,
+    /// Objectness.
+    pub objectness: Tensor<1>,
+    /// Classification.
+    pub classes: Tensor<1>,
+}
+
+impl LossTerms {
+    /// Their sum.
+    pub fn total(&self) -> Tensor<1> {
+        self.boxes.clone() + self.objectness.clone() + self.classes.clone()
+    }
+}
+
+/// Builds the targets of both scales. `raw` are the head outputs as plain values (for the
+/// ignore rule), `[batch, 3 (5 + C), h, w]` each, `sides` their `(h, w)`.
+pub fn build_targets(
+    boxes: &[Vec<LabelledBox>],
+    raw: [&[f32]; 2],
+    sides: [(usize, usize); 2],
+    anchors_px: &[[f32; 2]],
+    num_classes: usize,
+    input_px: [usize; 2],
+) -> [ScaleTargets; 2] {
+    let batch = boxes.len();
+    let vpa = values_per_anchor(num_classes);
+    let mut out: [ScaleTargets; 2] = Default::default();
+    for (s, t) in out.iter_mut().enumerate() {
+        let (h, w) = sides[s];
+        let n = batch * ANCHORS_PER_SCALE * h * w;
+        t.objectness = vec![0.0; n];
+        t.objectness_weight = vec![1.0; n];
+        t.box_targets = [vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+        t.box_weight = vec![0.0; n];
+        t.class_one_hot = vec![0.0; n * num_classes];
+        // Ignore predictions that already sit on a gauge (or on an ignored region).
+        let stride = STRIDES[s] as f32;
+        for (b, gts) in boxes.iter().enumerate() {
+            if gts.is_empty() {
+                continue;
+            }
+            for a in 0..ANCHORS_PER_SCALE {
+                let anchor = anchors_px[s * ANCHORS_PER_SCALE + a];
+                for y in 0..h {
+                    for x in 0..w {
+                        let at = |k: usize| {
+                            raw[s][(((b * ANCHORS_PER_SCALE + a) * vpa + k) * h + y) * w + x]
+                        };
+                        let cx = (sigmoid(at(0)) + x as f32) * stride;
+                        let cy = (sigmoid(at(1)) + y as f32) * stride;
+                        let bw = anchor[0] * at(2).min(6.0).exp();
+                        let bh = anchor[1] * at(3).min(6.0).exp();
+                        let pred = BoxPx::from_center(cx, cy, bw, bh);
+                        let centre_in_ignored = gts
+                            .iter()
+                            .any(|g| g.class.is_none() && contains(&g.bbox, cx, cy));
+                        if centre_in_ignored || gts.iter().any(|g| iou(&g.bbox, &pred) > IGNORE_IOU)
+                        {
+                            t.objectness_weight[((b * ANCHORS_PER_SCALE + a) * h + y) * w + x] =
+                                0.0;
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let area = (input_px[0] * input_px[1]) as f32;
+    for (b, gts) in boxes.iter().enumerate() {
+        for g in gts {
+            let Some(class) = g.class else { continue };
+            let size = [g.bbox.w, g.bbox.h];
+            let best = (0..anchors_px.len())
+                .max_by(|&i, &j| {
+                    shape_iou(size, anchors_px[i]).total_cmp(&shape_iou(size, anchors_px[j]))
+                })
+                .expect("there are anchors");
+            let (s, a) = (best / ANCHORS_PER_SCALE, best % ANCHORS_PER_SCALE);
+            let (h, w) = sides[s];
+            let stride = STRIDES[s] as f32;
+            let [cx, cy] = g.bbox.center();
+            let gx = ((cx / stride) as usize).min(w - 1);
+            let gy = ((cy / stride) as usize).min(h - 1);
+            let t = &mut out[s];
+            let i = ((b * ANCHORS_PER_SCALE + a) * h + gy) * w + gx;
+            t.objectness[i] = 1.0;
+            t.objectness_weight[i] = 1.0;
+            t.box_targets[0][i] = (cx / stride - gx as f32).clamp(0.0, 1.0);
+            t.box_targets[1][i] = (cy / stride - gy as f32).clamp(0.0, 1.0);
+            t.box_targets[2][i] = (g.bbox.w / anchors_px[best][0]).ln();
+            t.box_targets[3][i] = (g.bbox.h / anchors_px[best][1]).ln();
+            t.box_weight[i] = 2.0 - g.bbox.area() / area;
+            let plane = h * w;
+            let base = (b * ANCHORS_PER_SCALE + a) * num_classes * plane + gy * w + gx;
+            for c in 0..num_classes {
+                t.class_one_hot[base + c * plane] = if c == class { 1.0 } else { 0.0 };
+            }
+            t.positives += 1;
+        }
+    }
+    out
+}
+
+/// The loss of one scale's output `[batch, 3 (5 + C), h, w]` against its targets.
+pub fn scale_loss(output: Tensor<4>, t: &ScaleTargets, num_classes: usize) -> LossTerms {
+    let [b, _, h, w] = output.dims();
+    let device = output.device();
+    let n = b * ANCHORS_PER_SCALE * h * w;
+    let p = output.reshape([b, ANCHORS_PER_SCALE, values_per_anchor(num_classes), h, w]);
+    let field = |k: usize| p.clone().narrow(2, k, 1).reshape([n]);
+    let constant = |v: &[f32]| Tensor::<1>::from_data(TensorData::new(v.to_vec(), [n]), &device);
+    let box_weight = constant(&t.box_weight);
+    let mut boxes = Tensor::<1>::zeros([1], &device);
+    for k in 0..2 {
+        let target = constant(&t.box_targets[k]);
+        boxes = boxes
+            + (bce_with_logits(field(k), target) * box_weight.clone())
+                .sum()
+                .reshape([1]);
+    }
+    for k in 2..4 {
+        let diff = field(k) - constant(&t.box_targets[k]);
+        boxes = boxes
+            + (diff.clone() * diff * box_weight.clone())
+                .sum()
+                .reshape([1]);
+    }
+    let objectness = (bce_with_logits(field(4), constant(&t.objectness))
+        * constant(&t.objectness_weight))
+    .sum()
+    .reshape([1]);
+    let log_p = log_softmax(p.narrow(2, 5, num_classes), 2);
+    let one_hot = Tensor::<5>::from_data(
+        TensorData::new(
+            t.class_one_hot.clone(),
+            [b, ANCHORS_PER_SCALE, num_classes, h, w],
+        ),
+        &device,
+    );
+    let classes = (log_p * one_hot).sum().neg().reshape([1]);
+    let per_image = 1.0 / b as f64;
+    LossTerms {
+        boxes: boxes.mul_scalar(per_image),
+        objectness: objectness.mul_scalar(per_image),
+        classes: classes.mul_scalar(per_image),
+    }
+}
+
+/// Binary cross-entropy of logits `x` against targets `t` in 0..1, elementwise.
+fn bce_with_logits(x: Tensor<1>, t: Tensor<1>) -> Tensor<1> {
+    let pos = log_sigmoid(x.clone());
+    let neg = log_sigmoid(x.neg());
+    (t.clone() * pos + (t.neg() + 1.0) * neg).neg()
+}
+
+fn sigmoid(v: f32) -> f32 {
+    1.0 / (1.0 + (-v).exp())
+}
+
+fn contains(b: &BoxPx, x: f32, y: f32) -> bool {
+    x >= b.x && x < b.x + b.w && y >= b.y && y < b.y + b.h
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_gauge_is_assigned_to_its_best_anchor_and_cell() {
+        let anchors = [
+            [200.0, 200.0],
+            [120.0, 120.0],
+            [80.0, 80.0],
+            [40.0, 40.0],
+            [20.0, 20.0],
+            [10.0, 10.0],
+        ];
+        let boxes = vec![vec![LabelledBox {
+            bbox: BoxPx::from_center(100.0, 60.0, 42.0, 38.0),
+            class: Some(1),
+        }]];
+        let c = 2;
+        let sides = [(4, 7), (8, 14)];
+        let raw0 = vec![-10.0; 3 * (5 + c) * 4 * 7];
+        let raw1 = vec![-10.0; 3 * (5 + c) * 8 * 14];
+        let t = build_targets(&boxes, [&raw0, &raw1], sides, &anchors, c, [224, 128]);
+        assert_eq!(t[0].positives, 0);
+        assert_eq!(t[1].positives, 1);
+        // Anchor 3 is the first of the fine scale; cell (100 / 16, 60 / 16) = (6, 3).
+        let i = 3 * 14 + 6;
+        assert_eq!(t[1].objectness[i], 1.0);
+        assert!((t[1].box_targets[0][i] - (100.0 / 16.0 - 6.0)).abs() < 1e-6);
+        assert!((t[1].box_targets[2][i] - (42.0f32 / 40.0).ln()).abs() < 1e-6);
+        let plane = 8 * 14;
+        assert_eq!(t[1].class_one_hot[plane + i], 1.0);
+        assert_eq!(t[1].class_one_hot[i], 0.0);
+    }
+
+    #[test]
+    fn the_loss_falls_when_the_prediction_approaches_the_target() {
+        let device = Device::flex();
+        let c = 1;
+        let (h, w) = (2, 2);
+        let mut t = ScaleTargets {
+            objectness: vec![0.0; 12],
+            objectness_weight: vec![1.0; 12],
+            box_targets: [vec![0.0; 12], vec![0.0; 12], vec![0.0; 12], vec![0.0; 12]],
+            box_weight: vec![0.0; 12],
+            class_one_hot: vec![0.0; 12],
+            positives: 1,
+        };
+        t.objectness[5] = 1.0;
+        t.box_weight[5] = 1.0;
+        t.box_targets[0][5] = 0.5;
+        t.box_targets[2][5] = 0.3;
+        t.class_one_hot[5] = 1.0;
+        let loss_of = |obj: f32, tw: f32| {
+            let mut v = vec![0f32; 3 * 6 * h * w];
+            // anchor 1, cell 1: flat index 5 = a 1, y 0, x 1.
+            v[(6 + 4) * 4 + 1] = obj;
+            v[(6 + 2) * 4 + 1] = tw;
+            for a in 0..3 {
+                for cell in 0..4 {
+                    if !(a == 1 && cell == 1) {
+                        v[(a * 6 + 4) * 4 + cell] = -obj;
+                    }
+                }
+            }
+            let out = Tensor::<4>::from_data(TensorData::new(v, [1, 18, h, w]), &device);
+            let terms = scale_loss(out, &t, c);
+            terms.total().into_scalar::<f32>()
+        };
+        assert!(loss_of(3.0, 0.3) < loss_of(0.0, 0.3));
+        assert!(loss_of(3.0, 0.3) < loss_of(3.0, 1.0));
+    }
+}

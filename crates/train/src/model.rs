@@ -1,0 +1,334 @@
+//! The YOLOv3-tiny-dw network in burn, layer for layer as `gaugebot_detect::arch` describes,
+//! and its conversion to and from the detector's weight file.
+
+use burn::module::{Param, RunningState};
+use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
+use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
+use burn::prelude::*;
+use burn::tensor::TensorData;
+use burn::tensor::activation::leaky_relu;
+use gaugebot_detect::arch::{
+    ANCHORS_PER_SCALE, BACKBONE_CHANNELS, BN_EPSILON, HEAD13_CONV, HEAD13_REDUCE, HEAD26_CONV,
+    HEAD26_REDUCE, LEAKY_SLOPE, head_channels, values_per_anchor,
+};
+use gaugebot_detect::weights::{DetectorWeights, WeightTensor};
+
+use crate::error::TrainError;
+
+/// Initial objectness logit: ln(0.01 / 0.99).
+const OBJECTNESS_PRIOR_LOGIT: f32 = -4.6;
+
+/// A convolution followed by batch norm and a leaky ReLU.
+#[derive(Module, Debug)]
+pub struct ConvBn {
+    conv: Conv2d,
+    bn: BatchNorm,
+}
+
+impl ConvBn {
+    fn new(c_in: usize, c_out: usize, kernel: usize, depthwise: bool, device: &Device) -> Self {
+        let pad = kernel / 2;
+        let conv = Conv2dConfig::new([c_in, c_out], [kernel, kernel])
+            .with_groups(if depthwise { c_in } else { 1 })
+            .with_padding(PaddingConfig2d::Explicit(pad, pad, pad, pad))
+            .with_bias(false)
+            .init(device);
+        let bn = BatchNormConfig::new(c_out)
+            .with_epsilon(BN_EPSILON as f64)
+            .with_momentum(0.03)
+            .init(device);
+        Self { conv, bn }
+    }
+
+    fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        leaky_relu(self.bn.forward(self.conv.forward(x)), LEAKY_SLOPE as f64)
+    }
+}
+
+/// The network. Outputs raw head maps `[batch, 3 (5 + C), H / s, W / s]` for s = 32 and 16.
+#[derive(Module, Debug)]
+pub struct YoloTinyDw {
+    dw: Vec<ConvBn>,
+    pw: Vec<ConvBn>,
+    pool2: MaxPool2d,
+    pool1: MaxPool2d,
+    h13_reduce: ConvBn,
+    h13_conv: ConvBn,
+    h13_out: Conv2d,
+    h26_reduce: ConvBn,
+    h26_dw: ConvBn,
+    h26_pw: ConvBn,
+    h26_out: Conv2d,
+}
+
+impl YoloTinyDw {
+    /// A freshly initialised network for `num_classes` classes.
+    pub fn new(num_classes: usize, device: &Device) -> Self {
+        let mut dw = Vec::new();
+        let mut pw = Vec::new();
+        let mut c_in = 3;
+        for &c_out in &BACKBONE_CHANNELS {
+            dw.push(ConvBn::new(c_in, c_in, 3, true, device));
+            pw.push(ConvBn::new(c_in, c_out, 1, false, device));
+            c_in = c_out;
+        }
+        let out = head_channels(num_classes);
+        let b4 = BACKBONE_CHANNELS[4];
+        let cat = HEAD26_REDUCE + b4;
+        let out_layer = |c_in: usize| {
+            let mut conv = Conv2dConfig::new([c_in, out], [1, 1]).init(device);
+            // Objectness starts at a prior of about 1 % (as in RetinaNet and YOLOv5): most
+            // cells hold no gauge, and a 50 % start drowns the first steps in false positives.
+            let mut bias = vec![0f32; out];
+            for a in 0..ANCHORS_PER_SCALE {
+                bias[a * values_per_anchor(num_classes) + 4] = OBJECTNESS_PRIOR_LOGIT;
+            }
+            conv.bias = Some(Param::from_tensor(Tensor::<1>::from_data(
+                TensorData::new(bias, [out]),
+                device,
+            )));
+            conv
+        };
+        Self {
+            dw,
+            pw,
+            pool2: MaxPool2dConfig::new([2, 2]).init(),
+            // Stride 1, padded by one at the bottom and right (burn's `Same` for even kernels).
+            pool1: MaxPool2dConfig::new([2, 2])
+                .with_strides([1, 1])
+                .with_padding(PaddingConfig2d::Same)
+                .init(),
+            h13_reduce: ConvBn::new(c_in, HEAD13_REDUCE, 1, false, device),
+            h13_conv: ConvBn::new(HEAD13_REDUCE, HEAD13_CONV, 3, false, device),
+            h13_out: out_layer(HEAD13_CONV),
+            h26_reduce: ConvBn::new(HEAD13_REDUCE, HEAD26_REDUCE, 1, false, device),
+            h26_dw: ConvBn::new(cat, cat, 3, true, device),
+            h26_pw: ConvBn::new(cat, HEAD26_CONV, 1, false, device),
+            h26_out: out_layer(HEAD26_CONV),
+        }
+    }
+
+    /// The two head outputs: stride 32, then stride 16.
+    pub fn forward(&self, x: Tensor<4>) -> (Tensor<4>, Tensor<4>) {
+        let mut x = x;
+        let mut route26 = None;
+        for i in 0..BACKBONE_CHANNELS.len() {
+            x = self.pw[i].forward(self.dw[i].forward(x));
+            if i == 4 {
+                route26 = Some(x.clone());
+            }
+            x = match i {
+                0..=4 => self.pool2.forward(x),
+                5 => self.pool1.forward(x),
+                _ => x,
+            };
+        }
+        let reduced = self.h13_reduce.forward(x);
+        let coarse = self.h13_out.forward(self.h13_conv.forward(reduced.clone()));
+        let up = upsample2(self.h26_reduce.forward(reduced));
+        let cat = Tensor::cat(vec![up, route26.expect("block 4 ran")], 1);
+        let fine = self
+            .h26_out
+            .forward(self.h26_pw.forward(self.h26_dw.forward(cat)));
+        (coarse, fine)
+    }
+
+    /// Every tensor, named as `gaugebot_detect::arch` says.
+    pub fn to_weights(&self, classes: &[String], anchors_px: &[[f32; 2]]) -> DetectorWeights {
+        let mut tensors = std::collections::BTreeMap::new();
+        let mut put = |name: String, t: WeightTensor| {
+            tensors.insert(name, t);
+        };
+        for (name, layer) in self.normalised() {
+            put(
+                format!("{name}.weight"),
+                tensor_of(&layer.conv.weight.val()),
+            );
+            put(format!("{name}.bn.gamma"), tensor_of(&layer.bn.gamma.val()));
+            put(format!("{name}.bn.beta"), tensor_of(&layer.bn.beta.val()));
+            put(
+                format!("{name}.bn.mean"),
+                tensor_of(&layer.bn.running_mean.value()),
+            );
+            put(
+                format!("{name}.bn.var"),
+                tensor_of(&layer.bn.running_var.value()),
+            );
+        }
+        for (name, conv) in [("h13.out", &self.h13_out), ("h26.out", &self.h26_out)] {
+            put(format!("{name}.weight"), tensor_of(&conv.weight.val()));
+            let bias = conv.bias.as_ref().expect("output layers have a bias");
+            put(format!("{name}.bias"), tensor_of(&bias.val()));
+        }
+        DetectorWeights {
+            classes: classes.to_vec(),
+            anchors_px: anchors_px.to_vec(),
+            tensors,
+            training: serde_json::Value::Null,
+        }
+    }
+
+    /// A network holding `weights` (shapes checked against a fresh network).
+    pub fn from_weights(weights: &DetectorWeights, device: &Device) -> Result<Self, TrainError> {
+        let mut net = Self::new(weights.classes.len(), device);
+        let load = |name: &str, like: &[usize]| -> Result<Tensor<1>, TrainError> {
+            let t = weights.tensor_shaped(name, like)?;
+            Ok(Tensor::<1>::from_data(
+                TensorData::new(t.values.clone(), [t.values.len()]),
+                device,
+            ))
+        };
+        let names: Vec<String> = net.normalised().into_iter().map(|(n, _)| n).collect();
+        for (name, layer) in names.iter().zip(net.normalised_mut()) {
+            let shape = layer.conv.weight.val().dims().to_vec();
+            let w = load(&format!("{name}.weight"), &shape)?;
+            layer.conv.weight = Param::from_tensor(w.reshape(shape4(&shape)));
+            let n = [shape[0]];
+            layer.bn.gamma = Param::from_tensor(load(&format!("{name}.bn.gamma"), &n)?);
+            layer.bn.beta = Param::from_tensor(load(&format!("{name}.bn.beta"), &n)?);
+            layer.bn.running_mean = RunningState::new(load(&format!("{name}.bn.mean"), &n)?);
+            layer.bn.running_var = RunningState::new(load(&format!("{name}.bn.var"), &n)?);
+        }
+        for (name, conv) in [("h13.out", &mut net.h13_out), ("h26.out", &mut net.h26_out)] {
+            let shape = conv.weight.val().dims().to_vec();
+            let w = load(&format!("{name}.weight"), &shape)?;
+            conv.weight = Param::from_tensor(w.reshape(shape4(&shape)));
+            conv.bias = Some(Param::from_tensor(load(
+                &format!("{name}.bias"),
+                &[shape[0]],
+            )?));
+        }
+        Ok(net)
+    }
+
+    fn normalised(&self) -> Vec<(String, &ConvBn)> {
+        let mut out = Vec::new();
+        for i in 0..self.dw.len() {
+            out.push((format!("b{i}.dw"), &self.dw[i]));
+            out.push((format!("b{i}.pw"), &self.pw[i]));
+        }
+        out.push(("h13.reduce".into(), &self.h13_reduce));
+        out.push(("h13.conv".into(), &self.h13_conv));
+        out.push(("h26.reduce".into(), &self.h26_reduce));
+        out.push(("h26.dw".into(), &self.h26_dw));
+        out.push(("h26.pw".into(), &self.h26_pw));
+        out
+    }
+
+    fn normalised_mut(&mut self) -> Vec<&mut ConvBn> {
+        let mut out = Vec::new();
+        for (dw, pw) in self.dw.iter_mut().zip(self.pw.iter_mut()) {
+            out.push(dw);
+            out.push(pw);
+        }
+        out.push(&mut self.h13_reduce);
+        out.push(&mut self.h13_conv);
+        out.push(&mut self.h26_reduce);
+        out.push(&mut self.h26_dw);
+        out.push(&mut self.h26_pw);
+        out
+    }
+}
+
+/// Nearest-neighbour 2x upsampling by repeating rows and columns.
+fn upsample2(x: Tensor<4>) -> Tensor<4> {
+    let [b, c, h, w] = x.dims();
+    x.reshape([b, c, h, 1, w, 1])
+        .repeat_dim(3, 2)
+        .repeat_dim(5, 2)
+        .reshape([b, c, 2 * h, 2 * w])
+}
+
+fn shape4(shape: &[usize]) -> [usize; 4] {
+    [shape[0], shape[1], shape[2], shape[3]]
+}
+
+fn tensor_of<const D: usize>(t: &Tensor<D>) -> WeightTensor {
+    let shape = t.dims().to_vec();
+    let values = t
+        .to_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .expect("float tensors convert to f32");
+    WeightTensor::new(shape, values)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use gaugebot_detect::letterbox::InputTensor;
+    use gaugebot_detect::net::Network;
+
+    fn classes() -> Vec<String> {
+        ["gauge", "a", "b"].iter().map(|s| s.to_string()).collect()
+    }
+
+    /// Weights with non-trivial batch-norm statistics, so folding is exercised.
+    fn trained_looking_weights(device: &Device) -> DetectorWeights {
+        let net = YoloTinyDw::new(3, device);
+        let mut w = net.to_weights(&classes(), &[[10.0, 10.0]; 6]);
+        let mut state = 0x1234_5678_u64;
+        let mut next = move || {
+            state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+            let mut z = state;
+            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+            ((z ^ (z >> 31)) >> 40) as f32 / (1u64 << 24) as f32
+        };
+        for (name, t) in w.tensors.iter_mut() {
+            for v in t.values.iter_mut() {
+                if name.ends_with(".bn.var") {
+                    *v = 0.5 + next();
+                } else if name.ends_with(".bn.mean") || name.ends_with(".bn.beta") {
+                    *v = next() - 0.5;
+                } else if name.ends_with(".bn.gamma") {
+                    *v = 0.8 + 0.4 * next();
+                }
+            }
+        }
+        w
+    }
+
+    #[test]
+    fn weights_round_trip_through_the_burn_model() {
+        let device = Device::flex();
+        let w = trained_looking_weights(&device);
+        let net = YoloTinyDw::from_weights(&w, &device).unwrap();
+        let back = net.to_weights(&w.classes, &w.anchors_px);
+        assert_eq!(back.tensors, w.tensors);
+    }
+
+    #[test]
+    fn fused_inference_matches_burn_on_the_same_weights() {
+        let device = Device::flex();
+        let w = trained_looking_weights(&device);
+        let net = YoloTinyDw::from_weights(&w, &device).unwrap();
+        let (width, height) = (96, 64);
+        let values: Vec<f32> = (0..3 * width * height)
+            .map(|i| ((i * 7919) % 1000) as f32 / 1000.0)
+            .collect();
+        let input = Tensor::<4>::from_data(
+            TensorData::new(values.clone(), [1, 3, height, width]),
+            &device,
+        );
+        let (coarse, fine) = net.forward(input);
+        let fused = Network::from_weights(&w).unwrap().forward(&InputTensor {
+            width,
+            height,
+            values,
+        });
+        for (burn_map, ours) in [(coarse, &fused.coarse), (fine, &fused.fine)] {
+            let dims = burn_map.dims();
+            assert_eq!(
+                [dims[1], dims[2], dims[3]],
+                [ours.channels, ours.height, ours.width]
+            );
+            let theirs = tensor_of(&burn_map).values;
+            let scale = theirs.iter().fold(0f32, |m, v| m.max(v.abs())).max(1e-3);
+            for (a, b) in theirs.iter().zip(&ours.values) {
+                assert!((a - b).abs() <= 1e-3 * scale, "{a} vs {b} (scale {scale})");
+            }
+        }
+    }
+}

@@ -538,26 +538,17 @@ impl Folded {
 /// A seeded generator for the tests.
 #[cfg(test)]
 pub(crate) mod test_rng {
-    /// SplitMix64 (Steele, Lea, Flood 2014): tiny, and good enough for test data.
-    pub(crate) struct SplitMix64(u64);
+    /// The crate's seeded generator, with float draws for test weights.
+    pub(crate) struct SplitMix64(crate::baseline::SplitMix64);
 
     impl SplitMix64 {
         pub(crate) fn new(seed: u64) -> Self {
-            Self(seed)
-        }
-
-        pub(crate) fn next_u64(&mut self) -> u64 {
-            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = self.0;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            z ^ (z >> 31)
+            Self(crate::baseline::SplitMix64::new(seed))
         }
 
         /// Uniform in `[lo, hi)`.
         pub(crate) fn uniform(&mut self, lo: f32, hi: f32) -> f32 {
-            let unit = (self.next_u64() >> 40) as f32 / (1u64 << 24) as f32;
-            lo + (hi - lo) * unit
+            lo + (hi - lo) * self.0.next_f32()
         }
 
         pub(crate) fn uniform_vec(&mut self, n: usize, lo: f32, hi: f32) -> Vec<f32> {

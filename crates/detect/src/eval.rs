@@ -100,8 +100,19 @@ pub struct Roc {
     pub frames: usize,
 }
 
-/// The counts at one threshold.
-pub fn point_at(frames: &[FrameResult], threshold: f32) -> RocPoint {
+/// Totals over a test set at one threshold.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Counts {
+    /// Counted (not difficult) gauges found.
+    pub found: usize,
+    /// Counted gauges.
+    pub positives: usize,
+    /// False positives.
+    pub false_positives: usize,
+}
+
+/// The totals of [`match_frame`] over `frames`.
+pub fn counts_at(frames: &[FrameResult], threshold: f32) -> Counts {
     let mut found = 0;
     let mut positives = 0;
     let mut fp = 0;
@@ -115,6 +126,20 @@ pub fn point_at(frames: &[FrameResult], threshold: f32) -> RocPoint {
         }
         fp += m.false_positives;
     }
+    Counts {
+        found,
+        positives,
+        false_positives: fp,
+    }
+}
+
+/// The rates at one threshold.
+pub fn point_at(frames: &[FrameResult], threshold: f32) -> RocPoint {
+    let Counts {
+        found,
+        positives,
+        false_positives: fp,
+    } = counts_at(frames, threshold);
     RocPoint {
         threshold,
         tpr: if positives == 0 {

@@ -8,7 +8,7 @@ use std::time::Instant;
 use anyhow::Context;
 use gaugebot_detect::baseline::{HogSvmDetector, HogSvmOptions};
 use gaugebot_detect::boxes::BoxPx;
-use gaugebot_detect::eval::{FrameResult, GroundTruth, Roc, match_frame, point_at, roc};
+use gaugebot_detect::eval::{FrameResult, GroundTruth, Roc, counts_at, point_at, roc};
 use gaugebot_detect::{DetectOptions, Detector};
 use gaugebot_read::decode::{DecodeLimits, load_rgb};
 use gaugebot_sim::dataset::{DatasetConfig, Task, image_request};
@@ -342,16 +342,8 @@ fn row(
 }
 
 fn hit_row(set: &str, results: &[FrameResult], fpr: f64, threshold: f32, note: &str) -> HitRow {
-    let (mut gauges, mut found) = (0, 0);
-    for f in results {
-        let m = match_frame(f, threshold);
-        for (t, hit) in f.truths.iter().zip(&m.found) {
-            if !t.difficult {
-                gauges += 1;
-                found += usize::from(*hit);
-            }
-        }
-    }
+    let c = counts_at(results, threshold);
+    let (gauges, found) = (c.positives, c.found);
     HitRow {
         set: set.into(),
         gauges,

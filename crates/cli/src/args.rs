@@ -82,6 +82,10 @@ pub struct TrainDetectorArgs {
     /// Warm-up steps.
     #[arg(long, default_value_t = 200)]
     pub warmup: usize,
+    /// Step from which the rate falls along a cosine to 5 % at --steps (default: 70 % of
+    /// --steps; `--decay-from` equal to --steps keeps it constant).
+    #[arg(long, value_name = "STEP")]
+    pub decay_from: Option<usize>,
     /// Seed of the crops' draws.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,

@@ -5,7 +5,8 @@
 //!   [`Reading`] with a [`Status`] (`ok`, `uncertain`, `unread`), an uncertainty and, when
 //!   not `ok`, the reason.
 //! - The stages, each a tested function of its own: [`decode`] (defensive loading),
-//!   [`dial`] (circle Hough), [`ncc`] (multi-scale zero-mean NCC), [`features`] (SURF, ORB,
+//!   [`dial`] (circle Hough), [`ring`] (the printed ring's centre, for dials without a
+//!   template), [`ncc`] (multi-scale zero-mean NCC), [`features`] (SURF, ORB,
 //!   RANSAC homography), [`polar`] (front-view unwrapping), [`pointer`] (pivot-constrained
 //!   Hough and axis fit), [`thin`] (Zhang-Suen), [`scale`] (ticks and value).
 //!
@@ -32,6 +33,7 @@ pub mod pointer;
 pub mod polar;
 pub mod reader;
 pub mod reading;
+pub mod ring;
 pub mod scale;
 pub mod template;
 pub mod thin;

@@ -307,6 +307,18 @@ mod tests {
     use super::*;
     use crate::polar::PolarImage;
 
+    #[test]
+    fn otsu_cuts_between_two_clusters_and_defaults_without_two() {
+        // A pale pointer (likeness about 0.35) on a face (about 0.03).
+        let mut values = vec![0.03f32; 300];
+        values.extend(std::iter::repeat_n(0.35f32, 60));
+        values.extend([0.0, 0.06, 0.3, 0.4]);
+        let cut = otsu_threshold(&values);
+        assert!(cut > 0.06 && cut <= 0.3, "cut {cut}");
+        assert_eq!(otsu_threshold(&[]), 0.5);
+        assert_eq!(otsu_threshold(&[0.2; 10]), 0.5);
+    }
+
     /// A synthetic polar image: white dial, a dark pointer of `width_deg` at `angle`.
     fn synthetic(angle: f64, width_deg: f64) -> PolarImage {
         let columns = 720;
@@ -388,6 +400,40 @@ pub struct BlobAxis {
     pub area_mm2: f64,
     /// Elongation: major over minor standard deviation.
     pub elongation: f64,
+}
+
+/// Otsu's threshold of values in `[0, 1]`: the cut that maximises the between-class
+/// variance of a 64-bin histogram; 0.5 for fewer than two distinct values.
+pub fn otsu_threshold(values: &[f32]) -> f32 {
+    const BINS: usize = 64;
+    let mut histogram = [0usize; BINS];
+    for &v in values {
+        histogram[((v.clamp(0.0, 1.0) * BINS as f32) as usize).min(BINS - 1)] += 1;
+    }
+    let total = values.len() as f64;
+    let centre = |i: usize| (i as f64 + 0.5) / BINS as f64;
+    let sum_all: f64 = histogram
+        .iter()
+        .enumerate()
+        .map(|(i, &n)| n as f64 * centre(i))
+        .sum();
+    let (mut below, mut sum_below) = (0.0f64, 0.0f64);
+    let mut best: Option<(f64, usize)> = None;
+    for (i, &n) in histogram.iter().enumerate().take(BINS - 1) {
+        below += n as f64;
+        sum_below += n as f64 * centre(i);
+        let above = total - below;
+        if below == 0.0 || above == 0.0 {
+            continue;
+        }
+        let (m0, m1) = (sum_below / below, (sum_all - sum_below) / above);
+        let between = below * above * (m0 - m1).powi(2);
+        if best.is_none_or(|(b, _)| between > b) {
+            best = Some((between, i));
+        }
+    }
+    best.map(|(_, i)| (i + 1) as f32 / BINS as f32)
+        .unwrap_or(0.5)
 }
 
 /// The axis of a wide pointer from the pointer-like samples of a grid over the dial:

@@ -130,7 +130,16 @@ impl Reader {
         // the short side is a hub, a lamp or a screw, not the dial (on the real water-meter
         // crops: 3.3 % unread with this floor, 20 % with 15 %).
         let short = w.min(h) as f64;
-        circle_options.min_radius_px = short * 0.25;
+        // Without a template, a wide coloured pointer is read from a crop assumed centred
+        // when no circle is found, its pivot then taken from the printed ring; a wrong small
+        // circle costs more there than none (real crops: MAE 0.071 with a floor of 0.25,
+        // 0.067 with 0.4).
+        let floor = if self.template.is_none() && self.wide_colour_pointer() {
+            0.4
+        } else {
+            0.25
+        };
+        circle_options.min_radius_px = short * floor;
         circle_options.max_radius_px = circle_options
             .max_radius_px
             .max(short * 0.5)
@@ -210,8 +219,14 @@ impl Reader {
                 if ev.method.is_none() {
                     ev.method = Some("rim-geometry");
                 }
-                let map = self.rectify_by_rim(&gray, &circle);
+                let mut map = self.rectify_by_rim(&gray, &circle);
                 watch.lap(&mut t, "rim");
+                if let Some(ring) = self.ring_centre(image, &gray, &circle) {
+                    map.image_from_face_mm.0[(0, 2)] = ring.center_px[0];
+                    map.image_from_face_mm.0[(1, 2)] = ring.center_px[1];
+                    ev.ring_center_px = Some(ring.center_px);
+                }
+                watch.lap(&mut t, "ring");
                 map
             }
         };
@@ -352,6 +367,34 @@ impl Reader {
         }
     }
 
+    /// The pivot of a dial read without a template: the centre of its printed ring of ticks
+    /// and numerals ([`crate::ring`]) near the circle's, a coloured pointer masked out.
+    /// On the real water-meter crops this is where most of the error went: their dials are
+    /// off the crops' centres by 7 % of the side on average, and the circle is often missed.
+    fn ring_centre(
+        &self,
+        image: &RgbImage,
+        gray: &crate::gray::GrayF32,
+        circle: &crate::dial::Circle,
+    ) -> Option<crate::ring::RingCentre> {
+        let dark = crate::ring::print_darkness(gray);
+        let weight = match self.pointer_contrast {
+            PointerContrast::Chroma { direction } => Some(crate::gray::GrayF32::from_fn(
+                image.width(),
+                image.height(),
+                |x, y| {
+                    let p = image.get_pixel(x, y).0.map(|v| v as f32 / 255.0);
+                    let like = crate::pointer::chroma_likeness(p, direction);
+                    image::Luma([if like < 0.2 { 1.0 } else { 0.0 }])
+                },
+            )),
+            _ => None,
+        };
+        let short = image.width().min(image.height()) as f64;
+        let search = crate::ring::RingSearch::for_dial(circle.radius_px, short * 0.15);
+        crate::ring::print_ring_centre(&dark, weight.as_ref(), circle.center_px, &search)
+    }
+
     /// Whether the pointer is a wide coloured wedge or teardrop, found as a blob.
     fn wide_colour_pointer(&self) -> bool {
         let p = &self.spec.pointer;
@@ -388,7 +431,12 @@ impl Reader {
                 pts.push((x, y, like));
             }
         }
-        let blob = crate::pointer::blob_axis(&pts, 0.5, cell * cell)
+        // A faded or pale pointer is less saturated than a fresh one: the cut between
+        // pointer and face is Otsu's on the likeness over the dial, kept within [0.2, 0.5]
+        // (real crops: 3.5 % unread and MAE 0.074 with a fixed 0.5, 0.1 % and 0.067 with it).
+        let likenesses: Vec<f32> = pts.iter().map(|p| p.2).collect();
+        let cut = crate::pointer::otsu_threshold(&likenesses).clamp(0.2, 0.5);
+        let blob = crate::pointer::blob_axis(&pts, cut, cell * cell)
             .ok_or("pointer not found (no pointer-coloured area on the dial)")?;
         let p = &self.spec.pointer;
         // The blob should be about the pointer's size: far smaller or larger is something else.

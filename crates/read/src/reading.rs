@@ -57,6 +57,9 @@ fn round3(x: f64) -> f64 {
 pub struct Evidence {
     /// Dial circle found: centre and radius, pixels.
     pub dial_circle_px: Option<[f64; 3]>,
+    /// Centre of the printed ring of ticks and numerals, pixels, when the pivot was taken
+    /// from it (dials read without a template).
+    pub ring_center_px: Option<[f64; 2]>,
     /// Template match score (zero-mean NCC) and scale, when a template was used.
     pub template_score: Option<f64>,
     /// Feature matches and RANSAC inliers of the homography, when one was estimated.

@@ -78,7 +78,7 @@ fn real_water_meter_dials_read_near_their_labels() {
         ReadOptions::default(),
     )
     .unwrap();
-    let (mut sum, mut n, mut unread, mut wrong_ok) = (0.0, 0, 0, 0);
+    let (mut sum, mut n, mut unread, mut wrong_ok, mut within) = (0.0, 0, 0, 0, 0);
     // Every tenth crop: 100 images over all values and designs.
     for line in labels.lines().skip(1).step_by(10) {
         let mut f = line.split(',');
@@ -95,11 +95,16 @@ fn real_water_meter_dials_read_near_their_labels() {
                 }
                 sum += e;
                 n += 1;
+                if e <= 0.2 {
+                    within += 1;
+                }
             }
         }
     }
+    // Measured on this subset: MAE 0.084, 95 within 0.2, none unread, none wrong but ok.
     let mae = sum / n.max(1) as f64;
-    assert!(unread <= 10, "{unread} of 100 unread");
-    assert!(mae < 0.3, "MAE {mae:.3} dial units");
-    assert!(wrong_ok <= 2, "{wrong_ok} wrong readings reported ok");
+    assert!(unread <= 3, "{unread} of 100 unread");
+    assert!(mae < 0.11, "MAE {mae:.3} dial units");
+    assert!(within >= 90, "{within} of 100 within 0.2 dial units");
+    assert_eq!(wrong_ok, 0, "{wrong_ok} wrong readings reported ok");
 }

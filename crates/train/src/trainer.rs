@@ -39,6 +39,9 @@ pub struct TrainConfig {
     pub learning_rate: f64,
     /// Steps of linear warm-up from a tenth of the rate.
     pub warmup_steps: usize,
+    /// Step from which the rate falls along a cosine to [`FINAL_RATE_FRACTION`] of itself at
+    /// `steps`; `None` keeps it constant.
+    pub decay_from: Option<usize>,
     /// Seed of the crops' draws.
     pub seed: u64,
     /// Seconds between checkpoints.
@@ -47,6 +50,30 @@ pub struct TrainConfig {
     pub resume: bool,
     /// Start from these weights (a new stage, e.g. larger crops) instead of from scratch.
     pub init_from: Option<PathBuf>,
+}
+
+/// Where the cosine decay ends, as a fraction of the learning rate.
+pub const FINAL_RATE_FRACTION: f64 = 0.05;
+
+/// The learning rate's multiplier at `step` of a run that began (or resumed) at `start`:
+/// warm-up from a tenth over the first `warmup_steps` of the run (Adam's moments restart on
+/// resumption, so each run warms up again), then the optional cosine decay.
+pub fn rate_factor(step: usize, start: usize, config: &TrainConfig) -> f64 {
+    let since_start = step.saturating_sub(start);
+    let warm = if since_start < config.warmup_steps {
+        0.1 + 0.9 * since_start as f64 / config.warmup_steps as f64
+    } else {
+        1.0
+    };
+    let decay = match config.decay_from {
+        Some(from) if step >= from && config.steps > from => {
+            let t = ((step - from) as f64 / (config.steps - from) as f64).min(1.0);
+            FINAL_RATE_FRACTION
+                + (1.0 - FINAL_RATE_FRACTION) * 0.5 * (1.0 + (std::f64::consts::PI * t).cos())
+        }
+        _ => 1.0,
+    };
+    warm * decay
 }
 
 /// What the loop reports after each step.
@@ -219,12 +246,8 @@ pub fn train(
         );
         let loss = t0.total() + t1.total();
         let grads = GradientsParams::from_grads(loss.backward(), &model);
-        let warm = if step < config.warmup_steps {
-            0.1 + 0.9 * (step - start.min(step)) as f64 / config.warmup_steps as f64
-        } else {
-            1.0
-        };
-        model = optimizer.step(config.learning_rate * warm.min(1.0), model, grads);
+        let rate = config.learning_rate * rate_factor(step, start, config);
+        model = optimizer.step(rate, model, grads);
         let done = step + 1;
         let checkpointed = last_checkpoint.elapsed().as_secs_f64() >= config.checkpoint_every_secs
             || done == config.steps;
@@ -296,4 +319,53 @@ fn values_of(t: &Tensor<4>) -> Vec<f32> {
         .convert::<f32>()
         .try_into_vec::<f32>()
         .expect("float tensors convert to f32")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn config(decay_from: Option<usize>) -> TrainConfig {
+        TrainConfig {
+            data_dirs: Vec::new(),
+            out: PathBuf::from("w.gbdw"),
+            steps: 1000,
+            batch: 8,
+            augment: AugmentOptions::default(),
+            learning_rate: 1e-3,
+            warmup_steps: 100,
+            decay_from,
+            seed: 1,
+            checkpoint_every_secs: 60.0,
+            resume: false,
+            init_from: None,
+        }
+    }
+
+    #[test]
+    fn rate_warms_up_then_holds_without_decay() {
+        let c = config(None);
+        assert!((rate_factor(0, 0, &c) - 0.1).abs() < 1e-12);
+        assert!((rate_factor(50, 0, &c) - 0.55).abs() < 1e-12);
+        assert_eq!(rate_factor(100, 0, &c), 1.0);
+        assert_eq!(rate_factor(999, 0, &c), 1.0);
+        // A resumed run warms up again from where it resumed.
+        assert!((rate_factor(500, 500, &c) - 0.1).abs() < 1e-12);
+    }
+
+    #[test]
+    fn rate_decays_along_a_cosine_to_the_final_fraction() {
+        let c = config(Some(600));
+        assert_eq!(rate_factor(599, 0, &c), 1.0);
+        assert_eq!(rate_factor(600, 0, &c), 1.0);
+        let mid = FINAL_RATE_FRACTION + (1.0 - FINAL_RATE_FRACTION) * 0.5;
+        assert!((rate_factor(800, 0, &c) - mid).abs() < 1e-12);
+        assert!((rate_factor(1000, 0, &c) - FINAL_RATE_FRACTION).abs() < 1e-12);
+        let mut last = 1.0;
+        for step in 600..1000 {
+            let f = rate_factor(step, 0, &c);
+            assert!(f <= last, "the decay never rises (step {step})");
+            last = f;
+        }
+    }
 }

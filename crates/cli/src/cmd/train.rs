@@ -19,6 +19,7 @@ pub fn run(args: &TrainDetectorArgs) -> anyhow::Result<()> {
         },
         learning_rate: args.lr,
         warmup_steps: args.warmup,
+        decay_from: Some(args.decay_from.unwrap_or(args.steps * 7 / 10)),
         seed: args.seed,
         checkpoint_every_secs: args.checkpoint_minutes * 60.0,
         resume: args.resume,

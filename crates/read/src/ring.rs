@@ -1,0 +1,356 @@
+//! The centre of a dial's printed ring, for dials read without a template.
+//!
+//! Ticks and numerals are printed at fixed radii about the pivot. Seen from the true centre,
+//! the print's mean darkness at each radius (averaged over the turn) has sharp peaks, one
+//! per ring of ticks or numerals; seen from a point beside it, each ring smears over a band
+//! of radii and the profile flattens. The centre is where the profile's variance is
+//! largest. Unlike a circle Hough this needs no continuous edge: dashed tick rings, rings
+//! of numerals and dials that run past the crop's border all count (on the real water-meter
+//! crops, whose dials are not centred and often have no closed circle, the centre lands
+//! within a pixel or two of the printed ring's).
+//!
+//! A pointer that crosses the rings is radial: about the true centre it darkens every
+//! radius alike and leaves the variance nearly unchanged; a coloured pointer can also be
+//! masked out by a weight image.
+
+use crate::filter::gaussian_blur;
+use crate::gray::GrayF32;
+
+/// Where and how finely to search.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RingSearch {
+    /// Largest distance of the centre from the guess, pixels (a square window).
+    pub search_radius_px: f64,
+    /// Innermost radius of the profile, pixels.
+    pub min_radius_px: f64,
+    /// Outermost radius of the profile, pixels.
+    pub max_radius_px: f64,
+    /// Radii sampled between the two.
+    pub radii: usize,
+    /// Angles sampled over the turn.
+    pub angles: usize,
+    /// Candidate centres per side of the coarse grid.
+    pub grid: usize,
+}
+
+impl RingSearch {
+    /// A search fitted to a dial of `radius_px` around a guessed centre that may be
+    /// `search_radius_px` off.
+    pub fn for_dial(radius_px: f64, search_radius_px: f64) -> RingSearch {
+        RingSearch {
+            search_radius_px,
+            min_radius_px: radius_px * 0.3,
+            max_radius_px: radius_px * 1.08,
+            radii: ((radius_px * 0.8).round() as usize).clamp(16, 96),
+            angles: 72,
+            grid: 13,
+        }
+    }
+}
+
+/// The centre found and how sharp its profile is.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RingCentre {
+    /// Continuous pixel coordinates.
+    pub center_px: [f64; 2],
+    /// Variance of the radial darkness profile about the centre (coverage-weighted).
+    pub score: f64,
+    /// The same about the guess, for comparison.
+    pub guess_score: f64,
+}
+
+/// Darkness of the print relative to the face: `1 - grey / face`, where the face's
+/// brightness is the 90th percentile of the image, clamped to `[0, 1]`.
+pub fn print_darkness(gray: &GrayF32) -> GrayF32 {
+    let mut values: Vec<f32> = gray.pixels().map(|p| p[0]).collect();
+    if values.is_empty() {
+        return gray.clone();
+    }
+    let at = ((values.len() - 1) as f64 * 0.9) as usize;
+    let (_, face, _) = values.select_nth_unstable_by(at, f32::total_cmp);
+    let face = face.max(0.05);
+    GrayF32::from_fn(gray.width(), gray.height(), |x, y| {
+        image::Luma([(1.0 - gray.get_pixel(x, y)[0] / face).clamp(0.0, 1.0)])
+    })
+}
+
+/// Darkness and weight, premultiplied, in one buffer of pairs so that a sample costs one
+/// set of bilinear indices for both.
+struct Weighted {
+    width: usize,
+    height: usize,
+    /// `(darkness * weight, weight)` per pixel, row-major.
+    pairs: Vec<[f32; 2]>,
+}
+
+impl Weighted {
+    fn new(dark: &GrayF32, weight: Option<&GrayF32>) -> Weighted {
+        let pairs = dark
+            .enumerate_pixels()
+            .map(|(x, y, d)| {
+                let w = weight.map_or(1.0, |w| w.get_pixel(x, y)[0]);
+                [d[0] * w, w]
+            })
+            .collect();
+        Weighted {
+            width: dark.width() as usize,
+            height: dark.height() as usize,
+            pairs,
+        }
+    }
+
+    /// Bilinear `(darkness * weight, weight)` at continuous coordinates; `None` outside.
+    fn at(&self, x: f64, y: f64) -> Option<[f32; 2]> {
+        let (fx, fy) = (x - 0.5, y - 0.5);
+        if fx < 0.0 || fy < 0.0 || fx > (self.width - 1) as f64 || fy > (self.height - 1) as f64 {
+            return None;
+        }
+        let x0 = (fx as usize).min(self.width - 2);
+        let y0 = (fy as usize).min(self.height - 2);
+        let (tx, ty) = ((fx - x0 as f64) as f32, (fy - y0 as f64) as f32);
+        let i = y0 * self.width + x0;
+        let (a, b) = (self.pairs[i], self.pairs[i + 1]);
+        let (c, d) = (self.pairs[i + self.width], self.pairs[i + self.width + 1]);
+        let mix = |k: usize| {
+            let top = a[k] + (b[k] - a[k]) * tx;
+            let bottom = c[k] + (d[k] - c[k]) * tx;
+            top + (bottom - top) * ty
+        };
+        Some([mix(0), mix(1)])
+    }
+}
+
+/// The sharpness of the radial profile of `dark` about `center`: the coverage-weighted
+/// variance over radii of the weighted mean darkness over angles. Samples outside the image
+/// do not count; `weight` (same size as `dark`, in `[0, 1]`) discounts masked pixels.
+pub fn profile_sharpness(
+    dark: &GrayF32,
+    weight: Option<&GrayF32>,
+    center: [f64; 2],
+    search: &RingSearch,
+) -> f64 {
+    if dark.width() < 2 || dark.height() < 2 {
+        return 0.0;
+    }
+    let image = Weighted::new(dark, weight);
+    sharpness(&image, &Directions::new(search.angles), center, search, 1)
+}
+
+/// Unit vectors of the sampled angles.
+struct Directions(Vec<(f64, f64)>);
+
+impl Directions {
+    fn new(angles: usize) -> Directions {
+        let angles = angles.max(4);
+        Directions(
+            (0..angles)
+                .map(|a| (std::f64::consts::TAU * a as f64 / angles as f64).sin_cos())
+                .collect(),
+        )
+    }
+}
+
+/// [`profile_sharpness`] on a prepared image, with every `thin`-th angle and radius (the
+/// coarse grid's cheaper look).
+fn sharpness(
+    image: &Weighted,
+    directions: &Directions,
+    center: [f64; 2],
+    search: &RingSearch,
+    thin: usize,
+) -> f64 {
+    let radii = (search.radii.max(2) / thin).max(2);
+    let angles = directions.0.len().div_ceil(thin);
+    let mut profile = [0.0f64; 96];
+    let mut coverage = [0.0f64; 96];
+    let radii = radii.min(profile.len());
+    for k in 0..radii {
+        let r = search.min_radius_px
+            + (search.max_radius_px - search.min_radius_px) * k as f64 / (radii - 1) as f64;
+        let (mut sum, mut weights) = (0.0f32, 0.0f32);
+        for &(s, c) in directions.0.iter().step_by(thin) {
+            if let Some([dw, w]) = image.at(center[0] + r * s, center[1] - r * c) {
+                sum += dw;
+                weights += w;
+            }
+        }
+        profile[k] = if weights > 0.0 {
+            (sum / weights) as f64
+        } else {
+            0.0
+        };
+        coverage[k] = weights as f64 / angles as f64;
+    }
+    let mean = profile[..radii].iter().sum::<f64>() / radii as f64;
+    profile[..radii]
+        .iter()
+        .zip(&coverage[..radii])
+        .map(|(p, c)| (p - mean).powi(2) * c)
+        .sum()
+}
+
+/// The centre near `guess` whose radial profile of `dark` is sharpest: a coarse grid over
+/// the search window (every other angle and radius), then a pattern search at halving
+/// steps at full sampling. `None` for an image under 2x2 pixels or an empty band of radii.
+pub fn print_ring_centre(
+    dark: &GrayF32,
+    weight: Option<&GrayF32>,
+    guess: [f64; 2],
+    search: &RingSearch,
+) -> Option<RingCentre> {
+    if dark.width() < 2 || dark.height() < 2 || search.max_radius_px <= search.min_radius_px {
+        return None;
+    }
+    let image = Weighted::new(dark, weight);
+    let directions = Directions::new(search.angles);
+    let score = |c: [f64; 2]| sharpness(&image, &directions, c, search, 1);
+    let grid = search.grid.max(1);
+    let step = if grid > 1 {
+        2.0 * search.search_radius_px / (grid - 1) as f64
+    } else {
+        search.search_radius_px.max(0.5)
+    };
+    // The coarse grid looks at a blurred copy, at every other angle and radius: thin rings
+    // then spread over a grid step, so the best cell is near the true centre rather than
+    // wherever the grid happens to hit a ring (and sparse angles do not alias with ticks).
+    let sigma = (step / 2.0).clamp(1.0, 6.0) as f32;
+    let blurred = {
+        let premultiplied = GrayF32::from_fn(dark.width(), dark.height(), |x, y| {
+            image::Luma([image.pairs[y as usize * image.width + x as usize][0]])
+        });
+        let weights = GrayF32::from_fn(dark.width(), dark.height(), |x, y| {
+            image::Luma([image.pairs[y as usize * image.width + x as usize][1]])
+        });
+        let (p, w) = (
+            gaussian_blur(&premultiplied, sigma),
+            gaussian_blur(&weights, sigma),
+        );
+        Weighted {
+            width: image.width,
+            height: image.height,
+            pairs: p
+                .pixels()
+                .zip(w.pixels())
+                .map(|(p, w)| [p[0], w[0]])
+                .collect(),
+        }
+    };
+    let coarse = |c: [f64; 2]| sharpness(&blurred, &directions, c, search, 2);
+    let mut start = (coarse(guess), guess);
+    for j in 0..grid {
+        for i in 0..grid {
+            let c = [
+                guess[0] - search.search_radius_px + i as f64 * step,
+                guess[1] - search.search_radius_px + j as f64 * step,
+            ];
+            let s = coarse(c);
+            if s > start.0 {
+                start = (s, c);
+            }
+        }
+    }
+    let guess_score = score(guess);
+    let mut best = (score(start.1), start.1);
+    if guess_score > best.0 {
+        best = (guess_score, guess);
+    }
+    // Pattern search: move to the best of the four neighbours until none is better, then
+    // halve the step; down to a tenth of a pixel.
+    let mut step = step / 2.0;
+    while step >= 0.1 {
+        loop {
+            let mut moved = false;
+            for (dx, dy) in [(0.0, -1.0), (-1.0, 0.0), (1.0, 0.0), (0.0, 1.0)] {
+                let c = [best.1[0] + dx * step, best.1[1] + dy * step];
+                let s = score(c);
+                if s > best.0 {
+                    best = (s, c);
+                    moved = true;
+                }
+            }
+            if !moved {
+                break;
+            }
+        }
+        step /= 2.0;
+    }
+    Some(RingCentre {
+        center_px: best.1,
+        score: best.0,
+        guess_score,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A face with a dashed tick ring and a ring of blobs (numerals) about `center`, a
+    /// radial pointer, and nothing else; the image is larger on one side so that the crop's
+    /// centre is not the dial's.
+    fn dial(center: [f64; 2], w: u32, h: u32) -> GrayF32 {
+        GrayF32::from_fn(w, h, |x, y| {
+            let (dx, dy) = (x as f64 + 0.5 - center[0], y as f64 + 0.5 - center[1]);
+            let r = dx.hypot(dy);
+            let a = dx.atan2(-dy).to_degrees().rem_euclid(360.0);
+            let tick = (r - 40.0).abs() < 3.0 && (a % 9.0) < 3.0;
+            let numeral = (r - 30.0).abs() < 3.0 && (a % 36.0) < 10.0;
+            let pointer = r < 34.0 && (wrap(a - 123.0)).abs() * r.to_radians() < 1.5;
+            let v = if tick || numeral || pointer { 0.2 } else { 0.9 };
+            image::Luma([v as f32])
+        })
+    }
+
+    fn wrap(a: f64) -> f64 {
+        (a + 180.0).rem_euclid(360.0) - 180.0
+    }
+
+    #[test]
+    fn finds_an_off_centre_ring_to_a_fraction_of_a_pixel() {
+        let truth = [52.3, 47.6];
+        let image = dial(truth, 100, 96);
+        let dark = print_darkness(&image);
+        let guess = [50.0 + 8.0, 48.0 - 6.0];
+        let found = print_ring_centre(&dark, None, guess, &RingSearch::for_dial(42.0, 14.0))
+            .expect("a search");
+        let err = (found.center_px[0] - truth[0]).hypot(found.center_px[1] - truth[1]);
+        assert!(err < 0.5, "centre {:?} is {err:.2} px off", found.center_px);
+        assert!(found.score > found.guess_score * 2.0);
+    }
+
+    #[test]
+    fn a_ring_cut_by_the_border_still_counts() {
+        // The dial's centre sits near the bottom-right; half the tick ring is off the image.
+        let truth = [70.5, 62.0];
+        let image = dial(truth, 96, 90);
+        let dark = print_darkness(&image);
+        let found = print_ring_centre(&dark, None, [48.0, 45.0], &RingSearch::for_dial(42.0, 26.0))
+            .expect("a search");
+        let err = (found.center_px[0] - truth[0]).hypot(found.center_px[1] - truth[1]);
+        assert!(err < 1.0, "centre {:?} is {err:.2} px off", found.center_px);
+    }
+
+    #[test]
+    fn a_masked_pointer_is_ignored_and_a_blank_image_gives_no_preference() {
+        let image = GrayF32::from_pixel(60, 60, image::Luma([0.8]));
+        let dark = print_darkness(&image);
+        let found = print_ring_centre(&dark, None, [30.0, 30.0], &RingSearch::for_dial(25.0, 5.0))
+            .expect("a search");
+        assert_eq!(found.center_px, [30.0, 30.0], "no sharper profile anywhere");
+        assert_eq!(found.score, 0.0);
+        let empty = GrayF32::new(0, 0);
+        assert!(
+            print_ring_centre(&empty, None, [0.0, 0.0], &RingSearch::for_dial(5.0, 1.0)).is_none()
+        );
+        // A weight of zero everywhere leaves no sample: no profile, no score.
+        let zero = GrayF32::from_pixel(60, 60, image::Luma([0.0]));
+        let masked = dial([30.0, 30.0], 60, 60);
+        let s = profile_sharpness(
+            &print_darkness(&masked),
+            Some(&zero),
+            [30.0, 30.0],
+            &RingSearch::for_dial(25.0, 5.0),
+        );
+        assert_eq!(s, 0.0);
+    }
+}

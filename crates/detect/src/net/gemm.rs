@@ -7,6 +7,11 @@
 //! tile of `MR x NR` accumulators runs over a depth block of [`KC`] with fixed-size arrays that
 //! LLVM keeps in vector registers. Threads (rayon) take tiles of `out` (blocks of columns, and
 //! of rows too when the columns are few), each tile its own segment of every row it covers.
+//!
+//! The register tile runs in one of two kernels, chosen once at run time ([`Kernel::best`]):
+//! on a CPU with AVX2 and FMA (detected by `pulp`, which then runs the tile with those
+//! features enabled, so the same safe loops compile to 8-lane fused multiply-adds) a `4 x 16`
+//! tile; elsewhere two `4 x 8` half tiles in the build's baseline SIMD (SSE2 on x86-64).
 
 use std::cell::RefCell;
 
@@ -16,10 +21,11 @@ use crate::arch::LEAKY_SLOPE;
 
 /// Rows of the register tile.
 pub(super) const MR: usize = 4;
-/// Columns of the register tile: two vectors of the build's SIMD width (SSE's 4 lanes in a
-/// baseline x86-64 build, AVX's 8 when built for a CPU that has it), so that `MR x NR`
-/// accumulators and a panel row fill the 16 vector registers without spilling.
-pub(super) const NR: usize = if cfg!(target_feature = "avx") { 16 } else { 8 };
+/// Columns of a packed panel and of the wide register tile: two AVX vectors, so that
+/// `MR x NR` accumulators and a panel row fill the 16 vector registers without spilling.
+pub(super) const NR: usize = 16;
+/// Columns of the baseline kernel's half tile: two SSE vectors.
+const HALF: usize = NR / 2;
 /// Depth block: an `MR x KC` weight slab (4 KiB) and a `KC x NR` activation panel (8 or
 /// 16 KiB) sit in L1 while a register tile accumulates.
 const KC: usize = 256;
@@ -36,6 +42,57 @@ pub(super) enum Activation {
     Linear,
     /// Leaky ReLU with [`LEAKY_SLOPE`].
     Leaky,
+}
+
+/// Which register-tile kernel runs.
+#[derive(Debug, Clone, Copy)]
+pub(super) enum Kernel {
+    /// Two `MR x 8` half tiles in the build's baseline SIMD.
+    Baseline,
+    /// One `MR x 16` tile with AVX2 and FMA enabled (x86-64 CPUs that have them).
+    #[cfg(target_arch = "x86_64")]
+    Avx2Fma(pulp::x86::V3),
+}
+
+impl Kernel {
+    /// The fastest kernel this CPU runs, detected once.
+    pub(super) fn best() -> Kernel {
+        static BEST: std::sync::OnceLock<Kernel> = std::sync::OnceLock::new();
+        *BEST.get_or_init(|| {
+            #[cfg(target_arch = "x86_64")]
+            if let Some(v3) = pulp::x86::V3::try_new() {
+                return Kernel::Avx2Fma(v3);
+            }
+            Kernel::Baseline
+        })
+    }
+
+    /// [`compute_tile`] with this kernel.
+    #[allow(clippy::too_many_arguments)]
+    fn run(
+        self,
+        w: &PackedWeights,
+        first_group: usize,
+        source: Columns<'_>,
+        cols: usize,
+        col0: usize,
+        rows: &mut [&mut [f32]],
+        act: Activation,
+    ) {
+        // The scratch panels leave the thread-local cell for the call, so that the tile
+        // (inlined into the feature-enabled closure) has no closure of its own.
+        let mut scratch = TILE_PANELS.with_borrow_mut(std::mem::take);
+        match self {
+            Kernel::Baseline => {
+                compute_tile::<false>(w, first_group, source, cols, col0, rows, act, &mut scratch)
+            }
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx2Fma(v3) => v3.vectorize(|| {
+                compute_tile::<true>(w, first_group, source, cols, col0, rows, act, &mut scratch)
+            }),
+        }
+        TILE_PANELS.with_borrow_mut(|cell| *cell = scratch);
+    }
 }
 
 /// A weight matrix packed for [`gemm_bias_act`], with its bias.
@@ -82,6 +139,19 @@ impl PackedWeights {
 /// `out = act(W x + bias)`: `x` is `depth x cols` row-major, `out` is `W.rows() x cols`
 /// row-major. `packed_x` is scratch space, reused between calls.
 pub(super) fn gemm_bias_act(
+    w: &PackedWeights,
+    x: &[f32],
+    cols: usize,
+    act: Activation,
+    out: &mut [f32],
+    packed_x: &mut Vec<[f32; NR]>,
+) {
+    gemm_bias_act_with(Kernel::best(), w, x, cols, act, out, packed_x);
+}
+
+/// [`gemm_bias_act`] with a given kernel.
+fn gemm_bias_act_with(
+    kernel: Kernel,
     w: &PackedWeights,
     x: &[f32],
     cols: usize,
@@ -139,7 +209,7 @@ pub(super) fn gemm_bias_act(
         }
     }
     tiles.into_par_iter().for_each(|mut tile| {
-        compute_tile(
+        kernel.run(
             w,
             tile.first_group,
             source,
@@ -156,6 +226,18 @@ pub(super) fn gemm_bias_act(
 /// full-resolution outputs never leave the cache. `out` is
 /// `W.rows() x (height / 2) x (width / 2)`; the sides must be even.
 pub(super) fn gemm_bias_leaky_pool2(
+    w: &PackedWeights,
+    x: &[f32],
+    height: usize,
+    width: usize,
+    out: &mut [f32],
+) {
+    gemm_bias_leaky_pool2_with(Kernel::best(), w, x, height, width, out);
+}
+
+/// [`gemm_bias_leaky_pool2`] with a given kernel.
+fn gemm_bias_leaky_pool2_with(
+    kernel: Kernel,
     w: &PackedWeights,
     x: &[f32],
     height: usize,
@@ -193,7 +275,7 @@ pub(super) fn gemm_bias_leaky_pool2(
                 }
                 let mut full: Vec<&mut [f32]> = buf[..rows * cols].chunks_exact_mut(cols).collect();
                 let source = Columns::Raw(x);
-                compute_tile(
+                kernel.run(
                     w,
                     0,
                     source,
@@ -262,8 +344,11 @@ struct TileTask<'a> {
 }
 
 /// Computes `rows` (segments of `cols`-long output rows starting at column `col0`, the first
-/// in weight group `first_group`) as `act(W x + bias)`.
-fn compute_tile(
+/// in weight group `first_group`) as `act(W x + bias)`, with the wide kernel or the two half
+/// tiles. Always inlined, so that it compiles with the features of the caller's context.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn compute_tile<const WIDE: bool>(
     w: &PackedWeights,
     first_group: usize,
     source: Columns<'_>,
@@ -271,13 +356,14 @@ fn compute_tile(
     col0: usize,
     rows: &mut [&mut [f32]],
     act: Activation,
+    scratch: &mut Vec<[f32; NR]>,
 ) {
     let depth = w.depth;
     let ncols = rows.first().map_or(0, |r| r.len());
     let panels = ncols.div_ceil(NR);
     let nrows = rows.len();
     let groups = nrows.div_ceil(MR);
-    TILE_PANELS.with_borrow_mut(|scratch| {
+    {
         for k0 in (0..depth).step_by(KC) {
             let kc = KC.min(depth - k0);
             let (first, last) = (k0 == 0, k0 + kc == depth);
@@ -321,7 +407,11 @@ fn compute_tile(
                             copy_cols(row, &seg[c0..c0 + nc]);
                         }
                     }
-                    acc = kernel(a, b, acc);
+                    acc = if WIDE {
+                        kernel_fma(a, b, acc)
+                    } else {
+                        kernel_halves(a, b, acc)
+                    };
                     if last && act == Activation::Leaky {
                         for row in &mut acc {
                             for v in row {
@@ -335,7 +425,7 @@ fn compute_tile(
                 }
             }
         }
-    });
+    }
 }
 
 /// Copies the first `min(a.len(), b.len())` values between a tile row and an output
@@ -350,23 +440,45 @@ fn copy_cols(dst: &mut [f32], src: &[f32]) {
     }
 }
 
-/// The register tile: `c[i][j] + sum_k a[k][i] * b[k][j]`.
+/// The register tile with fused multiply-adds: `c[i][j] + sum_k a[k][i] * b[k][j]`. Only
+/// for a context with FMA enabled (elsewhere `mul_add` would be a library call).
 #[inline(always)]
-fn kernel(a: &[[f32; MR]], b: &[[f32; NR]], mut c: [[f32; NR]; MR]) -> [[f32; NR]; MR] {
+fn kernel_fma(a: &[[f32; MR]], b: &[[f32; NR]], mut c: [[f32; NR]; MR]) -> [[f32; NR]; MR] {
     for (av, bv) in a.iter().zip(b) {
         for i in 0..MR {
             for j in 0..NR {
-                // A fused multiply-add where the build has one; elsewhere `mul_add`
-                // would be a library call.
-                c[i][j] = if cfg!(target_feature = "fma") {
-                    av[i].mul_add(bv[j], c[i][j])
-                } else {
-                    c[i][j] + av[i] * bv[j]
-                };
+                c[i][j] = av[i].mul_add(bv[j], c[i][j]);
             }
         }
     }
     c
+}
+
+/// The same tile as two `MR x 8` halves, each a full pass over the depth block, so that a
+/// half's accumulators fit the 16 SSE registers.
+#[inline(always)]
+fn kernel_halves(a: &[[f32; MR]], b: &[[f32; NR]], c: [[f32; NR]; MR]) -> [[f32; NR]; MR] {
+    let mut out = c;
+    for half in 0..2 {
+        let mut acc = [[0.0f32; HALF]; MR];
+        for (row, full) in acc.iter_mut().zip(&c) {
+            row.copy_from_slice(&full[half * HALF..(half + 1) * HALF]);
+        }
+        for (av, bv) in a.iter().zip(b) {
+            let bh: &[f32; HALF] = bv[half * HALF..(half + 1) * HALF]
+                .try_into()
+                .expect("half a panel row");
+            for i in 0..MR {
+                for j in 0..HALF {
+                    acc[i][j] += av[i] * bh[j];
+                }
+            }
+        }
+        for (full, row) in out.iter_mut().zip(&acc) {
+            full[half * HALF..(half + 1) * HALF].copy_from_slice(row);
+        }
+    }
+    out
 }
 
 /// The activation of one value.
@@ -411,8 +523,23 @@ mod tests {
         out
     }
 
+    /// Every kernel this CPU can run.
+    fn kernels() -> Vec<Kernel> {
+        let mut all = vec![Kernel::Baseline];
+        if !matches!(Kernel::best(), Kernel::Baseline) {
+            all.push(Kernel::best());
+        }
+        all
+    }
+
     #[test]
     fn the_product_matches_the_definition_at_awkward_sizes() {
+        for kernel in kernels() {
+            product_matches_the_definition(kernel);
+        }
+    }
+
+    fn product_matches_the_definition(kernel: Kernel) {
         let mut rng = SplitMix64::new(7);
         let mut scratch = Vec::new();
         // Rows and columns off the tile sizes, depth across a block boundary, more columns
@@ -434,13 +561,13 @@ mod tests {
             let packed = PackedWeights::new(rows, depth, &w, bias.clone());
             for act in [Activation::Linear, Activation::Leaky] {
                 let mut out = vec![f32::NAN; rows * cols];
-                gemm_bias_act(&packed, &x, cols, act, &mut out, &mut scratch);
+                gemm_bias_act_with(kernel, &packed, &x, cols, act, &mut out, &mut scratch);
                 let want = naive(rows, depth, cols, &w, &bias, &x, act);
                 for (i, (a, b)) in out.iter().zip(&want).enumerate() {
                     let tol = 1e-5 * (depth as f32).sqrt().max(1.0) * b.abs().max(1.0);
                     assert!(
                         (a - b).abs() <= tol,
-                        "{rows}x{depth}x{cols} {act:?} at {i}: {a} vs {b}"
+                        "{kernel:?} {rows}x{depth}x{cols} {act:?} at {i}: {a} vs {b}"
                     );
                 }
             }
@@ -449,6 +576,12 @@ mod tests {
 
     #[test]
     fn the_pooled_product_is_the_product_then_the_pool() {
+        for kernel in kernels() {
+            pooled_product_is_the_product_then_the_pool(kernel);
+        }
+    }
+
+    fn pooled_product_is_the_product_then_the_pool(kernel: Kernel) {
         let mut rng = SplitMix64::new(11);
         let mut scratch = Vec::new();
         for &(rows, depth, h, w) in &[
@@ -462,7 +595,8 @@ mod tests {
             let x = rng.uniform_vec(depth * h * w, -1.0, 1.0);
             let packed = PackedWeights::new(rows, depth, &weights, bias);
             let mut full = vec![0.0; rows * h * w];
-            gemm_bias_act(
+            gemm_bias_act_with(
+                kernel,
                 &packed,
                 &x,
                 h * w,
@@ -471,14 +605,17 @@ mod tests {
                 &mut scratch,
             );
             let mut pooled = vec![f32::NAN; rows * h * w / 4];
-            gemm_bias_leaky_pool2(&packed, &x, h, w, &mut pooled);
+            gemm_bias_leaky_pool2_with(kernel, &packed, &x, h, w, &mut pooled);
             for r in 0..rows {
                 for y in 0..h / 2 {
                     for c in 0..w / 2 {
                         let at = |dy: usize, dx: usize| full[(r * h + 2 * y + dy) * w + 2 * c + dx];
                         let want = at(0, 0).max(at(0, 1)).max(at(1, 0)).max(at(1, 1));
                         let got = pooled[(r * (h / 2) + y) * (w / 2) + c];
-                        assert_eq!(got, want, "{rows}x{depth} on {h}x{w} at {r},{y},{c}");
+                        assert_eq!(
+                            got, want,
+                            "{kernel:?} {rows}x{depth} on {h}x{w} at {r},{y},{c}"
+                        );
                     }
                 }
             }

@@ -12,6 +12,7 @@ use image::{GrayImage, ImageBuffer, Luma, RgbaImage};
 
 use crate::dial::Circle;
 use crate::error::ReadError;
+use crate::features::orb::OrbOptions;
 use crate::features::{HomographyOptions, TemplateFeatures, estimate_image_from_template_features};
 use crate::filter::resize;
 use crate::gray::GrayF32;
@@ -45,7 +46,17 @@ impl Default for TemplateOptions {
             ncc_dial_radius_px: 48.0,
             ncc: NccOptions::default(),
             min_ncc_score: 0.3,
-            homography: HomographyOptions::default(),
+            homography: HomographyOptions {
+                // The template match has already brought the window to the template's
+                // scale (within its 0.8-1.2 steps), so two pyramid levels cover what is
+                // left; six cost twice the time and read no better (40 simulated views per
+                // paper type: homography 29 -> 14 ms, mean error unchanged or lower).
+                orb: OrbOptions {
+                    levels: 2,
+                    ..OrbOptions::default()
+                },
+                ..HomographyOptions::default()
+            },
             max_disagreement: 0.25,
         }
     }

@@ -255,8 +255,9 @@ fn centroid_angle(image: &[f32], stride: usize, x: usize, y: usize) -> f64 {
     m01.atan2(m10)
 }
 
-/// Corners of one level: FAST-9 with 3 x 3 non-maximum suppression, as `(x, y)` level pixels.
-fn fast_corners(level: &Level, threshold: f32) -> Vec<(usize, usize)> {
+/// Corners of one level: FAST-9 with 3 x 3 non-maximum suppression, as `(x, y, FAST score)`
+/// in level pixels.
+fn fast_corners(level: &Level, threshold: f32) -> Vec<(usize, usize, f32)> {
     let (w, h) = (level.image.width() as usize, level.image.height() as usize);
     let image = level.image.as_raw();
     let mut scores = vec![0.0f32; w * h];
@@ -303,7 +304,7 @@ fn fast_corners(level: &Level, threshold: f32) -> Vec<(usize, usize)> {
                         return None;
                     }
                 }
-                Some((x, y))
+                Some((x, y, s))
             })
         })
         .collect()
@@ -359,18 +360,26 @@ fn detect_on_pyramid(
         let w = level.image.width() as usize;
         let image = level.image.as_raw();
         let mut found: Vec<Keypoint> = fast_corners(level, options.fast_threshold)
-            .into_par_iter()
-            .map(|(x, y)| Keypoint {
+            .into_iter()
+            .map(|(x, y, fast)| Keypoint {
                 x: (x as f64 + 0.5) * level.scale_xy[0],
                 y: (y as f64 + 0.5) * level.scale_xy[1],
                 scale: level.scale,
                 angle_rad: 0.0,
-                response: harris_score(image, w, x, y),
+                response: fast,
             })
             .collect();
         if let Some(mask) = mask {
             found.retain(|k| mask_covers(mask, k.x, k.y, HALF_PATCH_PX as f64 * k.scale));
         }
+        // As in OpenCV's ORB: only the strongest FAST corners, twice the quota, are ranked by
+        // the costlier Harris measure (a textured face has tens of thousands of corners).
+        sort_strongest_first(&mut found);
+        found.truncate(quota.saturating_mul(2));
+        found.par_iter_mut().for_each(|k| {
+            let (x, y) = level_pixel(level, k);
+            k.response = harris_score(image, w, x, y);
+        });
         sort_strongest_first(&mut found);
         found.truncate(quota);
         found.par_iter_mut().for_each(|k| {

@@ -635,11 +635,17 @@ mod plot {
     use gaugebot_detect::eval::Roc;
     use tiny_skia::{Color, Paint, PathBuilder, Pixmap, Rect, Stroke, Transform};
 
-    /// Plot range: false positives per frame 0..0.1, TPR 0.5..1.
+    /// Plot range: false positives per frame 0..0.1; TPR from the lowest any curve reaches
+    /// in that range (rounded down to a tenth, at most 0.5) to 1, so that no curve is clipped.
     const FPR_MAX: f64 = 0.1;
-    const TPR_MIN: f64 = 0.5;
 
     pub fn write_roc(curves: &[(&str, Roc)], path: &Path) -> anyhow::Result<()> {
+        let lowest = curves
+            .iter()
+            .flat_map(|(_, roc)| roc.points.iter().filter(|p| p.fpr <= FPR_MAX))
+            .map(|p| p.tpr)
+            .fold(1.0f64, f64::min);
+        let tpr_min = ((lowest * 10.0).floor() / 10.0).clamp(0.0, 0.5);
         let (w, h) = (640u32, 480u32);
         let (left, right, top, bottom) = (70.0f32, 20.0f32, 20.0f32, 60.0f32);
         let mut pm = Pixmap::new(w, h).ok_or_else(|| anyhow::anyhow!("pixmap"))?;
@@ -649,7 +655,7 @@ mod plot {
         let to_px = |fpr: f64, tpr: f64| {
             (
                 left + (fpr / FPR_MAX).clamp(0.0, 1.0) as f32 * pw,
-                top + (1.0 - ((tpr - TPR_MIN) / (1.0 - TPR_MIN)).clamp(0.0, 1.0)) as f32 * ph,
+                top + (1.0 - ((tpr - tpr_min) / (1.0 - tpr_min)).clamp(0.0, 1.0)) as f32 * ph,
             )
         };
         let mut grid = Paint::default();
@@ -658,7 +664,7 @@ mod plot {
         ink.set_color_rgba8(0, 0, 0, 255);
         for i in 0..=10 {
             let (x, _) = to_px(FPR_MAX * i as f64 / 10.0, 1.0);
-            let (_, y) = to_px(0.0, TPR_MIN + (1.0 - TPR_MIN) * i as f64 / 10.0);
+            let (_, y) = to_px(0.0, tpr_min + (1.0 - tpr_min) * i as f64 / 10.0);
             line(&mut pm, (x, top), (x, top + ph), &grid, 1.0);
             line(&mut pm, (left, y), (left + pw, y), &grid, 1.0);
             label(
@@ -669,7 +675,7 @@ mod plot {
             );
             label(
                 &mut pm,
-                &format!("{:.2}", TPR_MIN + (1.0 - TPR_MIN) * i as f64 / 10.0),
+                &format!("{:.2}", tpr_min + (1.0 - tpr_min) * i as f64 / 10.0),
                 left - 30.0,
                 y,
             );

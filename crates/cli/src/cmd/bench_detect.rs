@@ -32,6 +32,9 @@ pub const TRAINING_FAMILIES: [DesignFamily; 4] = [
 /// count either way: the servo never needs them (it zooms in first).
 const MIN_COUNTED_SIDE_PX: f64 = 16.0;
 const MIN_COUNTED_VISIBLE: f64 = 0.25;
+/// The smallest gauge (shorter box side in the wide frame, pixels) the camera alignment is
+/// specified for; the bench reports the detector on that range as well as on all gauges.
+const SERVO_MIN_SIDE_PX: f32 = 40.0;
 /// The paper's false positive rates of Table II.
 const PAPER_FPRS: [f64; 7] = [0.005, 0.010, 0.015, 0.020, 0.025, 0.030, 0.035];
 
@@ -134,6 +137,16 @@ pub fn run(args: &BenchDetectArgs) -> anyhow::Result<()> {
         threshold,
         &times,
     )];
+    // The servo's working range starts at a 40 px gauge in the wide view (smaller ones are
+    // approached first): the same frames with smaller gauges counting neither way.
+    let in_range = with_min_side(&seen_results, SERVO_MIN_SIDE_PX);
+    detectors.push(row(
+        "YOLOv3-tiny-dw (ours), gauges >= 40 px",
+        &roc(&in_range),
+        &in_range,
+        threshold,
+        &times,
+    ));
     let mut curves = vec![("YOLOv3-tiny-dw", seen_roc.clone())];
 
     let mut hits = Vec::new();
@@ -354,6 +367,32 @@ fn hit_row(set: &str, results: &[FrameResult], fpr: f64, threshold: f32, note: &
     }
 }
 
+/// `results` with the gauges whose shorter side is under `min_side_px` made difficult.
+fn with_min_side(results: &[FrameResult], min_side_px: f32) -> Vec<FrameResult> {
+    size_bin(results, min_side_px, f32::INFINITY)
+}
+
+/// `results` with only the gauges whose shorter side is in `[lo, hi)` counted.
+fn size_bin(results: &[FrameResult], lo: f32, hi: f32) -> Vec<FrameResult> {
+    results
+        .iter()
+        .map(|f| FrameResult {
+            detections: f.detections.clone(),
+            truths: f
+                .truths
+                .iter()
+                .map(|t| {
+                    let side = t.bbox.w.min(t.bbox.h);
+                    GroundTruth {
+                        bbox: t.bbox,
+                        difficult: t.difficult || side < lo || side >= hi,
+                    }
+                })
+                .collect(),
+        })
+        .collect()
+}
+
 /// Hit rates by gauge size (shorter side of the box in the 768x432 frame).
 fn size_rows(results: &[FrameResult], threshold: f32) -> Vec<HitRow> {
     let bins = [
@@ -364,23 +403,7 @@ fn size_rows(results: &[FrameResult], threshold: f32) -> Vec<HitRow> {
     ];
     bins.iter()
         .map(|&(lo, hi)| {
-            let binned: Vec<FrameResult> = results
-                .iter()
-                .map(|f| FrameResult {
-                    detections: f.detections.clone(),
-                    truths: f
-                        .truths
-                        .iter()
-                        .map(|t| {
-                            let side = t.bbox.w.min(t.bbox.h);
-                            GroundTruth {
-                                bbox: t.bbox,
-                                difficult: t.difficult || side < lo || side >= hi,
-                            }
-                        })
-                        .collect(),
-                })
-                .collect();
+            let binned = size_bin(results, lo, hi);
             let label = if hi > 1000.0 {
                 format!("{lo:.0} px and larger")
             } else {

@@ -76,6 +76,10 @@ pub struct TrainDetectorArgs {
     /// Side of the square training crops, pixels (multiple of 32).
     #[arg(long, default_value_t = 224)]
     pub input: usize,
+    /// Chance that a crop blows a large gauge up to fill it (close-ups, the servo's last
+    /// zoomed-in steps).
+    #[arg(long, default_value_t = 0.2)]
+    pub fill_chance: f32,
     /// Adam's learning rate.
     #[arg(long, default_value_t = 1e-3)]
     pub lr: f64,

@@ -604,13 +604,13 @@ fn print_report(r: &Report) {
     println!(
         "(false positive rate = false detections per frame; PASCAL VOC matching, IoU >= 0.5)\n"
     );
-    print!("{:<30}", "TPR % at FPR");
+    print!("{:<40}", "TPR % at FPR");
     for f in PAPER_FPRS {
         print!(" {f:>6.3}");
     }
     println!(" | TPR@{:.1} FP/frame  median ms  p95 ms", r.threshold);
     for d in &r.detectors {
-        print!("{:<30}", d.name);
+        print!("{:<40}", d.name);
         for (_, t) in &d.tpr_at_fpr {
             print!(" {:>6.2}", t * 100.0);
         }

@@ -15,6 +15,7 @@ pub fn run(args: &TrainDetectorArgs) -> anyhow::Result<()> {
         batch: args.batch,
         augment: AugmentOptions {
             input_px: args.input,
+            fill_chance: args.fill_chance,
             ..AugmentOptions::default()
         },
         learning_rate: args.lr,

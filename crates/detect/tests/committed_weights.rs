@@ -86,7 +86,7 @@ fn fixed_wide_scenes_give_the_gauge_box() {
 
 /// Real close-ups (the gauge fills the frame): the box covers most of the frame.
 #[test]
-#[ignore = "unfinished (issue 4): the committed weights box only part of a real close-up (IoU 0.44)"]
+#[ignore = "unfinished (issue 4): the committed weights box only the inner scale of a real close-up (IoU 0.30-0.35)"]
 fn real_psi_gauge_photos_are_found() {
     let d = detector();
     for name in ["gauge-1.jpg", "gauge-2.jpg"] {
@@ -102,4 +102,31 @@ fn real_psi_gauge_photos_are_found() {
             .fold(0.0, f32::max);
         assert!(best >= 0.5, "{name}: {found:?}");
     }
+}
+
+/// Real water-meter close-ups (every tenth of the 1,000 crops): the dial fills the crop.
+/// Far from the goal (found: 30 of these 100 with the committed weights, 28 % of all 1,000
+/// in `gaugebot bench detect`); this bound keeps what was gained from slipping back.
+#[test]
+fn real_water_meter_close_ups_are_found_in_part() {
+    let d = detector();
+    let dir = repo().join("testdata/real/jomjol-dials");
+    let labels = std::fs::read_to_string(dir.join("labels.csv")).unwrap();
+    let (mut n, mut found) = (0, 0);
+    for line in labels.lines().skip(1).step_by(10) {
+        let file = line.split(',').next().unwrap();
+        let image = image::open(dir.join("images").join(file))
+            .unwrap()
+            .to_rgb8();
+        let whole = BoxPx::from_xywh([0.0, 0.0, image.width() as f32, image.height() as f32]);
+        n += 1;
+        if d.detect(&image)
+            .iter()
+            .any(|f| iou(&f.bbox_px, &whole) >= 0.5)
+        {
+            found += 1;
+        }
+    }
+    assert_eq!(n, 100);
+    assert!(found >= 20, "{found} of {n} close-ups found");
 }

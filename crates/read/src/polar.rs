@@ -52,6 +52,18 @@ impl FaceToImage {
         self.image_from_face_mm
             .apply([radius_mm * a.sin(), -radius_mm * a.cos()])
     }
+
+    /// The same map shifted in the image so that the pivot (face origin) lands on `pivot_px`;
+    /// unchanged if the pivot maps to infinity.
+    pub fn with_pivot_at(self, pivot_px: [f64; 2]) -> FaceToImage {
+        let Some(now) = self.image_from_face_mm.apply([0.0, 0.0]) else {
+            return self;
+        };
+        FaceToImage {
+            image_from_face_mm: Homography::translation(pivot_px[0] - now[0], pivot_px[1] - now[1])
+                .compose(&self.image_from_face_mm),
+        }
+    }
 }
 
 /// Samples `image` on a polar grid through `map`.

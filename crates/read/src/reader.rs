@@ -222,8 +222,7 @@ impl Reader {
                 let mut map = self.rectify_by_rim(&gray, &circle);
                 watch.lap(&mut t, "rim");
                 if let Some(ring) = self.ring_centre(image, &gray, &circle) {
-                    map.image_from_face_mm.0[(0, 2)] = ring.center_px[0];
-                    map.image_from_face_mm.0[(1, 2)] = ring.center_px[1];
+                    map = map.with_pivot_at(ring.center_px);
                     ev.ring_center_px = Some(ring.center_px);
                 }
                 watch.lap(&mut t, "ring");

@@ -215,11 +215,11 @@ pub fn print_ring_centre(
     // wherever the grid happens to hit a ring (and sparse angles do not alias with ticks).
     let sigma = (step / 2.0).clamp(1.0, 6.0) as f32;
     let blurred = {
-        let premultiplied = GrayF32::from_fn(dark.width(), dark.height(), |x, y| {
-            image::Luma([image.pairs[y as usize * image.width + x as usize][0]])
+        let weights = weight.cloned().unwrap_or_else(|| {
+            GrayF32::from_pixel(dark.width(), dark.height(), image::Luma([1.0]))
         });
-        let weights = GrayF32::from_fn(dark.width(), dark.height(), |x, y| {
-            image::Luma([image.pairs[y as usize * image.width + x as usize][1]])
+        let premultiplied = GrayF32::from_fn(dark.width(), dark.height(), |x, y| {
+            image::Luma([dark.get_pixel(x, y)[0] * weights.get_pixel(x, y)[0]])
         });
         let (p, w) = (
             gaussian_blur(&premultiplied, sigma),

@@ -264,6 +264,53 @@ pub struct Face {
     pub bands: Vec<ColorBand>,
     /// Extra texts: unit, maker, class mark.
     pub labels: Vec<Label>,
+    /// A second scale in another unit printed inside the main one (kg/cm² inside psi).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub second_scale: Option<SecondScale>,
+}
+
+/// A second scale printed inside the main one, in another unit. It only prints: the same
+/// pointer indicates on both, and readings are given in the main scale's unit. Its zero
+/// lies at the main scale's zero.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SecondScale {
+    /// Second-scale units per main-scale unit (0.0703 kg/cm² per psi).
+    pub per_main_unit: f64,
+    /// Value between neighbouring minor ticks, second-scale units.
+    pub minor_division: f64,
+    /// Value between major ticks (which carry numerals), second-scale units.
+    pub major_division: f64,
+    /// Radius of the ticks' outer ends, as a fraction of the dial radius.
+    pub radius: f64,
+    /// Radius of the numerals' centres, as a fraction of the dial radius.
+    pub numeral_radius: f64,
+    /// Major tick length, millimetres (minor ticks are half as long).
+    pub tick_mm: f64,
+    /// Major tick line width, millimetres (minor ticks are half as wide).
+    pub tick_width_mm: f64,
+    /// Numeral cap height, millimetres.
+    pub numeral_mm: f64,
+    /// Colour of the ticks, arc and numerals.
+    pub color: Color,
+}
+
+impl SecondScale {
+    /// Its tick values that lie on the main scale, second-scale units, each with whether it
+    /// is a major tick.
+    pub fn tick_values(&self, main: &Scale) -> Vec<(f64, bool)> {
+        let per_major = (self.major_division / self.minor_division).round().max(1.0) as i64;
+        let lo = (main.min.max(0.0) * self.per_main_unit / self.minor_division - 1e-9).ceil();
+        let hi = (main.max * self.per_main_unit / self.minor_division + 1e-9).floor();
+        (lo as i64..=hi as i64)
+            .map(|i| (i as f64 * self.minor_division, i % per_major == 0))
+            .collect()
+    }
+
+    /// The main-scale value at which a second-scale value prints.
+    pub fn main_value(&self, value: f64) -> f64 {
+        value / self.per_main_unit
+    }
 }
 
 impl Default for Face {
@@ -284,6 +331,7 @@ impl Default for Face {
             font: FontFamily::Sans,
             bands: Vec::new(),
             labels: Vec::new(),
+            second_scale: None,
         }
     }
 }
@@ -593,6 +641,43 @@ impl GaugeSpec {
                 return bad("face.labels", "label size_mm must be positive".into());
             }
         }
+        if let Some(second) = &f.second_scale {
+            for (field, v) in [
+                ("face.second_scale.per_main_unit", second.per_main_unit),
+                ("face.second_scale.minor_division", second.minor_division),
+                ("face.second_scale.tick_mm", second.tick_mm),
+                ("face.second_scale.tick_width_mm", second.tick_width_mm),
+                ("face.second_scale.numeral_mm", second.numeral_mm),
+            ] {
+                if !(v.is_finite() && v > 0.0) {
+                    return bad(field, format!("{field} must be positive"));
+                }
+            }
+            for (field, v) in [
+                ("face.second_scale.radius", second.radius),
+                ("face.second_scale.numeral_radius", second.numeral_radius),
+            ] {
+                if !(v.is_finite() && v > 0.0 && v <= 1.0) {
+                    return bad(field, format!("{field} must lie in (0, 1]"));
+                }
+            }
+            if !(second.major_division.is_finite()
+                && second.major_division >= second.minor_division
+                && is_whole(second.major_division / second.minor_division))
+            {
+                return bad(
+                    "face.second_scale.major_division",
+                    "face.second_scale.major_division must be a whole number of minor divisions"
+                        .into(),
+                );
+            }
+            if (s.max - s.min.max(0.0)) * second.per_main_unit / second.minor_division > 1000.0 {
+                return bad(
+                    "face.second_scale.minor_division",
+                    "face.second_scale.minor_division gives more than 1000 ticks".into(),
+                );
+            }
+        }
         let h = &self.housing;
         if !(h.bezel_width_mm.is_finite() && h.bezel_width_mm >= 0.0) {
             return bad(
@@ -876,6 +961,45 @@ mod tests {
             let err = type1_with(edit).expect_err(field);
             assert_eq!(field_of(err), field);
         }
+    }
+
+    #[test]
+    fn bad_second_scales_are_named() {
+        let psi = builtin("psi-200").unwrap();
+        let with = |edit: fn(&mut SecondScale)| {
+            let mut spec = psi.clone();
+            if let Some(second) = spec.face.second_scale.as_mut() {
+                edit(second);
+            }
+            spec.validate()
+        };
+        assert!(with(|_| {}).is_ok());
+        let cases: [(&str, fn(&mut SecondScale)); 4] = [
+            ("face.second_scale.per_main_unit", |s| s.per_main_unit = 0.0),
+            ("face.second_scale.radius", |s| s.radius = 1.2),
+            ("face.second_scale.major_division", |s| {
+                s.major_division = 0.7
+            }),
+            ("face.second_scale.minor_division", |s| {
+                s.minor_division = 0.001
+            }),
+        ];
+        for (field, edit) in cases {
+            assert_eq!(field_of(with(edit).expect_err(field)), field);
+        }
+    }
+
+    #[test]
+    fn second_scale_ticks_cover_the_main_range_from_zero() {
+        let psi = builtin("psi-200").unwrap();
+        let second = psi.face.second_scale.clone().unwrap();
+        let ticks = second.tick_values(&psi.scale);
+        // 200 psi is 14.06 kg/cm²: ticks 0, 0.5, ..., 14, majors every 2.
+        assert_eq!(ticks.len(), 29);
+        assert_eq!(ticks[0], (0.0, true));
+        assert_eq!(ticks[1], (0.5, false));
+        assert_eq!(ticks[28], (14.0, true));
+        assert!((second.main_value(14.0) - 199.15).abs() < 0.01);
     }
 
     #[test]

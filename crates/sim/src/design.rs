@@ -7,7 +7,7 @@
 use gaugebot_gauge::GaugeSpec;
 use gaugebot_gauge::spec::{
     Color, ColorBand, Face, FontFamily, Housing, HousingShape, Label, Pointer, PointerShape, Scale,
-    Template, TickStyle,
+    SecondScale, Template, TickStyle,
 };
 use serde::{Deserialize, Serialize};
 
@@ -234,7 +234,7 @@ pub fn random_design(family: DesignFamily, rng: &mut Rng, name: &str) -> GaugeSp
         Color([120, 20, 20]),
         Color([235, 235, 230]),
     ]);
-    GaugeSpec {
+    let mut spec = GaugeSpec {
         name: name.to_string(),
         unit: unit.to_string(),
         description: format!("random {} design", family.name()),
@@ -286,6 +286,7 @@ pub fn random_design(family: DesignFamily, rng: &mut Rng, name: &str) -> GaugeSp
             font,
             bands,
             labels,
+            second_scale: None,
         },
         housing: Housing {
             shape: housing_shape,
@@ -294,7 +295,69 @@ pub fn random_design(family: DesignFamily, rng: &mut Rng, name: &str) -> GaugeSp
             depth_mm: r * rng.range(0.12, 0.3),
         },
         template: Template::Drawn,
+    };
+    // Drawn last so that families without second scales keep their designs for a seed.
+    let second_scale_chance = match family {
+        DesignFamily::Pressure => 0.45,
+        DesignFamily::Vintage => 0.2,
+        DesignFamily::PanelMeter => 0.15,
+        _ => 0.0,
+    };
+    if second_scale_chance > 0.0 && rng.chance(second_scale_chance) {
+        let color = if rng.chance(0.5) {
+            ink
+        } else {
+            tick_color
+        };
+        spec.face.second_scale = random_second_scale(rng, &spec, color);
     }
+    spec
+}
+
+/// Second-scale units per main unit for the units that come in pairs on real dials.
+fn second_unit_factor(rng: &mut Rng, unit: &str) -> f64 {
+    match unit {
+        "psi" => 0.0703,
+        "bar" => 14.5038,
+        "kPa" => 0.145,
+        "MPa" => *rng.pick(&[10.0, 145.038]),
+        _ => *rng.pick(&[0.5, 2.0, 0.1, 10.0]),
+    }
+}
+
+/// The smallest of 1, 2 and 5 times a power of ten at least `x`.
+fn nice_step(x: f64) -> f64 {
+    let p = 10f64.powf(x.log10().floor());
+    [1.0, 2.0, 5.0, 10.0]
+        .into_iter()
+        .map(|m| m * p)
+        .find(|&s| s >= x * (1.0 - 1e-9))
+        .unwrap_or(10.0 * p)
+}
+
+/// A second scale inside the main numerals (kg/cm² inside psi), or `None` when the dial
+/// leaves no room for one.
+fn random_second_scale(rng: &mut Rng, spec: &GaugeSpec, color: Color) -> Option<SecondScale> {
+    let r_mm = spec.dial_diameter_mm / 2.0;
+    let per_main_unit = second_unit_factor(rng, &spec.unit);
+    let major_division = nice_step(spec.scale.max * per_main_unit / rng.range(5.0, 9.0));
+    let minor_division = major_division / *rng.pick(&[2.0, 4.0, 5.0, 10.0]);
+    let tick_mm = r_mm * rng.range(0.05, 0.09);
+    let numeral_mm = r_mm * rng.range(0.06, 0.1);
+    // Outer tick ends just inside the main numerals, numerals inside the ticks.
+    let radius = spec.face.numeral_radius - (0.8 * spec.face.numeral_mm + 0.02 * r_mm) / r_mm;
+    let numeral_radius = radius - (tick_mm + 0.9 * numeral_mm) / r_mm;
+    (numeral_radius > 0.25).then_some(SecondScale {
+        per_main_unit,
+        minor_division,
+        major_division,
+        radius,
+        numeral_radius,
+        tick_mm,
+        tick_width_mm: r_mm * rng.range(0.01, 0.02),
+        numeral_mm,
+        color,
+    })
 }
 
 #[cfg(test)]
@@ -314,6 +377,29 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn some_pressure_designs_have_a_second_scale() {
+        let mut rng = Rng::new(9);
+        let with_second = (0..100)
+            .filter(|_| {
+                let spec = random_design(DesignFamily::Pressure, &mut rng, "p");
+                spec.face.second_scale.is_some()
+            })
+            .count();
+        assert!((20..=60).contains(&with_second), "{with_second}");
+        let dark = random_design(DesignFamily::DarkFace, &mut rng, "d");
+        assert!(dark.face.second_scale.is_none());
+    }
+
+    #[test]
+    fn nice_steps_are_one_two_or_five_times_a_power_of_ten() {
+        assert_eq!(nice_step(0.3), 0.5);
+        assert_eq!(nice_step(1.0), 1.0);
+        assert_eq!(nice_step(1.4), 2.0);
+        assert!((nice_step(14.06 / 7.0) - 5.0).abs() < 1e-12);
+        assert!((nice_step(0.07) - 0.1).abs() < 1e-12);
     }
 
     #[test]

@@ -4,7 +4,7 @@ use tiny_skia::{Mask, Path, PathBuilder, Pixmap};
 
 use super::raster::{self, View};
 use super::text;
-use crate::spec::{Color, GaugeSpec, TickStyle};
+use crate::spec::{Color, GaugeSpec, SecondScale, TickStyle};
 
 /// Wedge ticks are this many times their nominal width at the outer end...
 const WEDGE_OUTER_WIDTH: f64 = 1.75;
@@ -31,6 +31,9 @@ pub(super) fn draw_dial(canvas: &mut Pixmap, spec: &GaugeSpec, view: &View, disc
     }
     draw_ticks(canvas, spec, view, face.tick_color, Some(&clip));
     draw_numerals(canvas, spec, view, &clip);
+    if let Some(second) = &face.second_scale {
+        draw_second_scale(canvas, spec, second, view, &clip);
+    }
     let text_paint = raster::solid(face.text_color);
     for label in &face.labels {
         let center = view.px_from_mm(label.x_mm, label.y_mm);
@@ -211,6 +214,68 @@ fn draw_numerals(canvas: &mut Pixmap, spec: &GaugeSpec, view: &View, clip: &Mask
         let center = view.polar_px(angle, radius);
         let text = spec.numeral_text(value);
         if let Some(path) = text::text_path(f.font, &text, center, f.numeral_mm * view.px_per_mm) {
+            raster::fill(canvas, &path, &paint, Some(clip));
+        }
+    }
+}
+
+/// The second scale: line ticks pointing inwards from its radius, an arc along their outer
+/// ends, and upright numerals on its major ticks, all in its colour.
+fn draw_second_scale(
+    canvas: &mut Pixmap,
+    spec: &GaugeSpec,
+    second: &SecondScale,
+    view: &View,
+    clip: &Mask,
+) {
+    let ppm = view.px_per_mm;
+    let r_out = second.radius * view.dial_radius_px;
+    let (major_len, major_w) = (second.tick_mm * ppm, second.tick_width_mm * ppm);
+    let ticks: Vec<(f64, bool, f64)> = second
+        .tick_values(&spec.scale)
+        .into_iter()
+        .filter_map(|(v, major)| {
+            spec.angle_from_value(second.main_value(v))
+                .map(|angle| (v, major, angle))
+        })
+        .collect();
+    let Some(&(_, _, first)) = ticks.first() else {
+        return;
+    };
+    let last = ticks[ticks.len() - 1].2;
+    let paint = raster::solid(second.color);
+    let mut pb = PathBuilder::new();
+    for &(_, major, angle) in &ticks {
+        let (len, width) = if major {
+            (major_len, major_w)
+        } else {
+            (major_len / 2.0, major_w / 2.0)
+        };
+        push_tick(&mut pb, view, TickStyle::Lines, angle, r_out, len, width);
+    }
+    if let Some(path) = pb.finish() {
+        raster::fill(canvas, &path, &paint, Some(clip));
+    }
+    let (a0, a1) = if first <= last { (first, last) } else { (last, first) };
+    if let Some(path) = annular_sector(view, r_out - major_w / 2.0, r_out, a0, a1) {
+        raster::fill(canvas, &path, &paint, Some(clip));
+    }
+    let radius = second.numeral_radius * view.dial_radius_px;
+    let decimals = if ticks
+        .iter()
+        .filter(|t| t.1)
+        .all(|t| (t.0 - t.0.round()).abs() < 1e-6)
+    {
+        0
+    } else {
+        1
+    };
+    for &(value, _, angle) in ticks.iter().filter(|t| t.1) {
+        let text = format!("{value:.decimals$}");
+        let center = view.polar_px(angle, radius);
+        if let Some(path) =
+            text::text_path(spec.face.font, &text, center, second.numeral_mm * ppm)
+        {
             raster::fill(canvas, &path, &paint, Some(clip));
         }
     }

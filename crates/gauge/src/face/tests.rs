@@ -267,6 +267,32 @@ fn styles_and_bands_draw() {
     }
 }
 
+#[test]
+fn a_second_scale_prints_on_the_face_but_not_among_the_scale_lines() {
+    let spec = builtin("psi-200").unwrap();
+    let second = spec.face.second_scale.clone().unwrap();
+    let size = 400;
+    let v = view(&spec, size);
+    // Middle of the 6 kg/cm² major tick.
+    let angle = spec.angle_from_value(second.main_value(6.0)).unwrap();
+    let tick = v.polar_px(
+        angle,
+        (second.radius * v.dial_radius_px) - 0.5 * second.tick_mm * v.px_per_mm,
+    );
+    let dial = render_dial(&spec, size).unwrap();
+    let darkest = around(&dial, tick).iter().map(|p| p[0]).min().unwrap();
+    assert!(darkest < 80, "second-scale tick missing: {darkest}");
+    let mut plain = spec.clone();
+    plain.face.second_scale = None;
+    let without = render_dial(&plain, size).unwrap();
+    let darkest = around(&without, tick).iter().map(|p| p[0]).min().unwrap();
+    assert!(darkest > 200, "something else printed there: {darkest}");
+    // The scale-line template holds the main scale alone.
+    let lines = render_template(&spec, TemplateKind::ScaleLines, size).unwrap();
+    let plain_lines = render_template(&plain, TemplateKind::ScaleLines, size).unwrap();
+    assert_eq!(lines, plain_lines);
+}
+
 /// Writes every built-in's pictures to `$GAUGEBOT_FACE_PREVIEW_DIR` (default /tmp) for a
 /// look: `cargo test -p gaugebot-gauge write_previews -- --ignored`.
 #[test]

@@ -59,3 +59,21 @@ fn a_front_view_photo_serves_as_template() {
     }
     assert!(read_ok >= 4, "only {read_ok} of 6 read ok");
 }
+
+/// The real psi-200 gauge read with a spec whose template is the first of its two photos:
+/// the second photo (about 30 psi by eye; its needle crosses the inner scale near
+/// 2 kg/cm², 28.4 psi) reads close to that with status ok, where the drawn template finds
+/// too few feature matches on the real face.
+#[test]
+fn a_real_photo_template_reads_another_photo_of_the_same_gauge() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../testdata/real/intel-psi-gauge");
+    let spec = GaugeSpec::from_file(&dir.join("psi-200-photo.toml")).unwrap();
+    let reader = Reader::new(spec, ReadOptions::default()).unwrap();
+    let r = reader.read_file(&dir.join("images/gauge-2.jpg"));
+    assert_eq!(r.status, Status::Ok, "{:?}", r.reason);
+    let value = r.value.unwrap();
+    assert!((27.0..=32.0).contains(&value), "read {value:.1} psi");
+    let inliers = r.evidence.homography_inliers.unwrap();
+    assert!(inliers[1] >= 100, "only {} inliers", inliers[1]);
+}

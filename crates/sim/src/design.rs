@@ -304,11 +304,7 @@ pub fn random_design(family: DesignFamily, rng: &mut Rng, name: &str) -> GaugeSp
         _ => 0.0,
     };
     if second_scale_chance > 0.0 && rng.chance(second_scale_chance) {
-        let color = if rng.chance(0.5) {
-            ink
-        } else {
-            tick_color
-        };
+        let color = if rng.chance(0.5) { ink } else { tick_color };
         spec.face.second_scale = random_second_scale(rng, &spec, color);
     }
     spec

@@ -44,6 +44,8 @@ struct RealDials {
 #[derive(Debug, Serialize)]
 struct RealPsi {
     file: String,
+    /// The colour template: the drawn psi-200 face, or a photo of the same gauge.
+    template: String,
     by_eye_psi: f64,
     status: Status,
     value: Option<f64>,
@@ -148,11 +150,28 @@ pub fn read(args: &BenchReadArgs) -> anyhow::Result<()> {
         }
         let psi = root.join("intel-psi-gauge/images");
         if psi.exists() {
-            let reader = Reader::new(gaugebot_gauge::builtin("psi-200")?, ReadOptions::default())?;
-            for (file, eye) in [("gauge-1.jpg", 20.0), ("gauge-2.jpg", 30.0)] {
+            let drawn = Reader::new(gaugebot_gauge::builtin("psi-200")?, ReadOptions::default())?;
+            // A user's spec for this gauge with the first photo as its template: read the
+            // second photo with it (reading the template's own photo would prove nothing).
+            let photo_spec = root.join("intel-psi-gauge/psi-200-photo.toml");
+            let photo = if photo_spec.exists() {
+                let spec = gaugebot_gauge::GaugeSpec::from_file(&photo_spec)?;
+                Some(Reader::new(spec, ReadOptions::default())?)
+            } else {
+                None
+            };
+            let mut runs = vec![
+                ("gauge-1.jpg", 20.0, &drawn, "drawn"),
+                ("gauge-2.jpg", 30.0, &drawn, "drawn"),
+            ];
+            if let Some(photo) = &photo {
+                runs.push(("gauge-2.jpg", 30.0, photo, "photo gauge-1.jpg"));
+            }
+            for (file, eye, reader, template) in runs {
                 let r = pool.install(|| reader.read_file(&psi.join(file)));
                 report.real_psi.push(RealPsi {
                     file: file.into(),
+                    template: template.into(),
                     by_eye_psi: eye,
                     status: r.status,
                     value: r.value,
@@ -339,8 +358,9 @@ fn print_report(r: &Report) {
     }
     for p in &r.real_psi {
         println!(
-            "Real psi-200 {}: by eye {} psi, read {:?} {} +/- {} {}",
+            "Real psi-200 {} ({} template): by eye {} psi, read {:?} {} +/- {} {}",
             p.file,
+            p.template,
             p.by_eye_psi,
             p.status,
             p.value.map(|v| format!("{v:.1}")).unwrap_or("-".into()),

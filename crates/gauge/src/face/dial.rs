@@ -256,7 +256,11 @@ fn draw_second_scale(
     if let Some(path) = pb.finish() {
         raster::fill(canvas, &path, &paint, Some(clip));
     }
-    let (a0, a1) = if first <= last { (first, last) } else { (last, first) };
+    let (a0, a1) = if first <= last {
+        (first, last)
+    } else {
+        (last, first)
+    };
     if let Some(path) = annular_sector(view, r_out - major_w / 2.0, r_out, a0, a1) {
         raster::fill(canvas, &path, &paint, Some(clip));
     }
@@ -273,8 +277,7 @@ fn draw_second_scale(
     for &(value, _, angle) in ticks.iter().filter(|t| t.1) {
         let text = format!("{value:.decimals$}");
         let center = view.polar_px(angle, radius);
-        if let Some(path) =
-            text::text_path(spec.face.font, &text, center, second.numeral_mm * ppm)
+        if let Some(path) = text::text_path(spec.face.font, &text, center, second.numeral_mm * ppm)
         {
             raster::fill(canvas, &path, &paint, Some(clip));
         }

@@ -974,7 +974,8 @@ mod tests {
             spec.validate()
         };
         assert!(with(|_| {}).is_ok());
-        let cases: [(&str, fn(&mut SecondScale)); 4] = [
+        type Edit = fn(&mut SecondScale);
+        let cases: [(&str, Edit); 4] = [
             ("face.second_scale.per_main_unit", |s| s.per_main_unit = 0.0),
             ("face.second_scale.radius", |s| s.radius = 1.2),
             ("face.second_scale.major_division", |s| {

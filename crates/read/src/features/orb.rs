@@ -25,7 +25,6 @@ use image::{GrayImage, ImageBuffer};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::integral::IntegralImage;
 use super::surf::sort_strongest_first;
 use super::{Keypoint, SplitMix64, mask_covers};
 use crate::gray::GrayF32;
@@ -112,10 +111,12 @@ impl OrbDescriptor {
     }
 }
 
-/// One pyramid level with its integral image (for the box means of the binary tests).
+/// One pyramid level with its test-box sums (for the binary tests).
 struct Level {
     image: GrayF32,
-    integral: IntegralImage,
+    /// Sum of the 5 x 5 box centred on each pixel, row-major: a binary test then reads two
+    /// values instead of eight integral-image corners.
+    box_sums: Vec<f32>,
     /// Input pixels per level pixel, along x and y (sizes are rounded, so they differ a bit).
     scale_xy: [f64; 2],
     /// Nominal `scale_factor^level`.
@@ -139,13 +140,39 @@ fn pyramid(image: &GrayF32, options: &OrbOptions) -> Vec<Level> {
             Some(previous) => resize_bilinear(&previous.image, w, h),
         };
         levels.push(Level {
-            integral: IntegralImage::new(&level_image),
+            box_sums: box_sums(&level_image),
             image: level_image,
             scale_xy: [w0 as f64 / w as f64, h0 as f64 / h as f64],
             scale,
         });
     }
     levels
+}
+
+/// The sum of the `(2 TEST_BOX_HALF_PX + 1)`-square box centred on each pixel, borders
+/// clamped; separable, one row pass and one column pass.
+fn box_sums(image: &GrayF32) -> Vec<f32> {
+    let (w, h) = (image.width() as usize, image.height() as usize);
+    let src = image.as_raw();
+    let r = TEST_BOX_HALF_PX;
+    let clamp = |v: i64, n: usize| v.clamp(0, n as i64 - 1) as usize;
+    let mut rows = vec![0.0f32; w * h];
+    rows.par_chunks_mut(w).enumerate().for_each(|(y, out)| {
+        let line = &src[y * w..(y + 1) * w];
+        for (x, o) in out.iter_mut().enumerate() {
+            *o = (-r..=r).map(|d| line[clamp(x as i64 + d, w)]).sum();
+        }
+    });
+    let mut sums = vec![0.0f32; w * h];
+    sums.par_chunks_mut(w).enumerate().for_each(|(y, out)| {
+        for d in -r..=r {
+            let line = &rows[clamp(y as i64 + d, h) * w..][..w];
+            for (o, v) in out.iter_mut().zip(line) {
+                *o += v;
+            }
+        }
+    });
+    sums
 }
 
 /// Bilinear resampling to `w x h` (pixel centres mapped onto pixel centres' continuous
@@ -476,15 +503,10 @@ fn descriptor(level: &Level, keypoint: &Keypoint) -> OrbDescriptor {
     let (x, y) = level_pixel(level, keypoint);
     let bin = (keypoint.angle_rad / std::f64::consts::TAU * ANGLE_BINS as f64).round() as i64;
     let tests = &rotated_patterns()[bin.rem_euclid(ANGLE_BINS as i64) as usize];
-    let side = 2 * TEST_BOX_HALF_PX + 1;
-    let mean = |dx: i8, dy: i8| {
-        level.integral.box_sum(
-            x as i64 + dx as i64 - TEST_BOX_HALF_PX,
-            y as i64 + dy as i64 - TEST_BOX_HALF_PX,
-            side,
-            side,
-        )
-    };
+    let stride = level.image.width() as i64;
+    let center = y as i64 * stride + x as i64;
+    // The patch margin keeps every test box inside the level.
+    let mean = |dx: i8, dy: i8| level.box_sums[(center + dy as i64 * stride + dx as i64) as usize];
     let mut words = [0u64; 4];
     for (k, &[x1, y1, x2, y2]) in tests.iter().enumerate() {
         if mean(x1, y1) < mean(x2, y2) {
@@ -560,6 +582,33 @@ mod tests {
             }
             Luma([v as f32])
         })
+    }
+
+    #[test]
+    fn box_sums_agree_with_the_integral_image_inside() {
+        let image = shapes(70, 50);
+        let sums = box_sums(&image);
+        let integral = super::super::integral::IntegralImage::new(&image);
+        let r = TEST_BOX_HALF_PX;
+        for y in r..50 - r {
+            for x in r..70 - r {
+                let expected = integral.box_sum(x - r, y - r, 2 * r + 1, 2 * r + 1);
+                let got = sums[(y * 70 + x) as usize] as f64;
+                assert!(
+                    (got - expected).abs() < 1e-4,
+                    "({x}, {y}): {got} vs {expected}"
+                );
+            }
+        }
+        // At the border the box is clamped, not cut: the corner's sum counts its pixel 9 times.
+        let corner: f64 = (0..=r)
+            .flat_map(|dy| (0..=r).map(move |dx| (dx, dy)))
+            .map(|(dx, dy)| {
+                let weight = if dx == 0 { 3.0 } else { 1.0 } * if dy == 0 { 3.0 } else { 1.0 };
+                weight * image.get_pixel(dx as u32, dy as u32)[0] as f64
+            })
+            .sum();
+        assert!((sums[0] as f64 - corner).abs() < 1e-4);
     }
 
     #[test]

@@ -13,6 +13,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::rng::Rng;
 
+/// The type name of every random design: the detector's class for gauges it does not know
+/// by name.
+pub const GENERIC_GAUGE_TYPE: &str = "gauge";
+
 /// A family of gauge designs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]

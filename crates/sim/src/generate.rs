@@ -7,7 +7,7 @@ use gaugebot_geometry::{PanTilt, PtzMount, ZoomLens};
 use nalgebra::{Point3, Rotation3, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::design::{DesignFamily, random_design};
+use crate::design::{DesignFamily, GENERIC_GAUGE_TYPE, random_design};
 use crate::lighting::{Lighting, LightingScene, rgb_from_temperature};
 use crate::render::CameraRig;
 use crate::rng::Rng;
@@ -169,7 +169,7 @@ pub fn generate(seed: u64, request: &SceneRequest) -> Generated {
                 families.clone()
             };
             let family = *rng.pick(&families);
-            Some(random_design(family, &mut rng, "gauge"))
+            Some(random_design(family, &mut rng, GENERIC_GAUGE_TYPE))
         }
         GaugeChoice::Nothing => None,
     };
@@ -284,7 +284,7 @@ pub fn generate(seed: u64, request: &SceneRequest) -> Generated {
     }
     for k in 0..request.extra_gauges {
         let family = *rng.pick(&DesignFamily::ALL);
-        let spec = random_design(family, &mut rng, "gauge");
+        let spec = random_design(family, &mut rng, GENERIC_GAUGE_TYPE);
         let side = if k % 2 == 0 { 1.0 } else { -1.0 };
         let dx = side * rng.range(0.3, 0.7) * (1 + k / 2) as f64;
         let value = spec.scale.max * rng.unit();

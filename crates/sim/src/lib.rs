@@ -34,7 +34,7 @@ pub mod shape;
 pub mod texture;
 pub mod truth;
 
-pub use design::DesignFamily;
+pub use design::{DesignFamily, GENERIC_GAUGE_TYPE};
 pub use error::SimError;
 pub use generate::{GaugeChoice, Generated, Occlusion, SceneRequest, View, generate};
 pub use lighting::LightingScene;

@@ -101,7 +101,7 @@ pub struct TrainProgress {
 
 /// The class names: the generic `gauge` first, then every built-in type.
 pub fn class_names() -> Vec<String> {
-    let mut classes = vec!["gauge".to_string()];
+    let mut classes = vec![gaugebot_sim::GENERIC_GAUGE_TYPE.to_string()];
     classes.extend(gaugebot_gauge::builtins().into_iter().map(|s| s.name));
     classes
 }

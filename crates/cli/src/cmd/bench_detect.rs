@@ -48,6 +48,15 @@ struct DetectorRow {
     p95_ms: f64,
 }
 
+/// How often a found gauge gets the right type.
+#[derive(Serialize)]
+struct TypeRow {
+    set: String,
+    found: usize,
+    right: usize,
+    right_share: f64,
+}
+
 #[derive(Serialize)]
 struct HitRow {
     set: String,
@@ -66,6 +75,7 @@ struct Report {
     detectors: Vec<DetectorRow>,
     hits: Vec<HitRow>,
     by_size: Vec<HitRow>,
+    types: Vec<TypeRow>,
 }
 
 struct TestFrame {
@@ -203,6 +213,7 @@ pub fn run(args: &BenchDetectArgs) -> anyhow::Result<()> {
     ));
 
     let by_size = size_rows(&seen_results, threshold);
+    let types = type_rows(&detector, &seen_frames, threshold);
 
     if !args.no_baseline {
         let train_config = DatasetConfig {
@@ -265,6 +276,7 @@ pub fn run(args: &BenchDetectArgs) -> anyhow::Result<()> {
         detectors,
         hits,
         by_size,
+        types,
     };
     if let Some(parent) = args.roc_png.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent)?;
@@ -278,6 +290,49 @@ pub fn run(args: &BenchDetectArgs) -> anyhow::Result<()> {
         println!("\nROC curve: {}", args.roc_png.display());
     }
     Ok(())
+}
+
+/// The type the detector gives each counted gauge it finds at `threshold` (matched by IoU
+/// >= 0.5, best overlap first), against the truth: built-in types by name, random designs
+/// as the generic `gauge` class.
+fn type_rows(detector: &Detector, frames: &[TestFrame], threshold: f32) -> Vec<TypeRow> {
+    let mut builtin = (0, 0);
+    let mut generic = (0, 0);
+    for f in frames {
+        let mut dets = detector.detect_scored(&f.image, threshold);
+        for t in f.truths.iter().filter(|t| counted(t)) {
+            let b = truth_box(t);
+            let best = dets
+                .iter()
+                .enumerate()
+                .map(|(i, d)| (i, gaugebot_detect::boxes::iou(&d.bbox_px, &b)))
+                .filter(|(_, v)| *v >= gaugebot_detect::eval::MATCH_IOU)
+                .max_by(|a, b| a.1.total_cmp(&b.1));
+            let Some((i, _)) = best else {
+                continue;
+            };
+            let d = dets.swap_remove(i);
+            let tally = if t.gauge_type == gaugebot_sim::GENERIC_GAUGE_TYPE {
+                &mut generic
+            } else {
+                &mut builtin
+            };
+            tally.0 += 1;
+            tally.1 += usize::from(d.gauge_type == t.gauge_type);
+        }
+    }
+    [
+        ("built-in types, named", builtin),
+        ("random designs, called `gauge`", generic),
+    ]
+    .into_iter()
+    .map(|(set, (found, right))| TypeRow {
+        set: set.into(),
+        found,
+        right,
+        right_share: right as f64 / found.max(1) as f64,
+    })
+    .collect()
 }
 
 fn counted(t: &GaugeTruth) -> bool {
@@ -636,6 +691,16 @@ fn print_report(r: &Report) {
             h.hit_rate * 100.0,
             h.false_positives_per_frame,
             h.note
+        );
+    }
+    println!("\nGauge types of the found gauges (training designs):");
+    for t in &r.types {
+        println!(
+            "{:<32} {:>7} found {:>7} right {:>8.2} %",
+            t.set,
+            t.found,
+            t.right,
+            t.right_share * 100.0
         );
     }
     println!("\nBy gauge size (training designs):");

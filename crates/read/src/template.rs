@@ -37,6 +37,10 @@ pub struct TemplateOptions {
     /// The homography may move the dial's points at most this share of its radius away from
     /// where the template match put them.
     pub max_disagreement: f64,
+    /// A fit with at least this many inliers is well supported...
+    pub well_supported_inliers: usize,
+    /// ...and may move the dial this share of its radius.
+    pub max_disagreement_well_supported: f64,
 }
 
 impl Default for TemplateOptions {
@@ -58,6 +62,8 @@ impl Default for TemplateOptions {
                 ..HomographyOptions::default()
             },
             max_disagreement: 0.25,
+            well_supported_inliers: 40,
+            max_disagreement_well_supported: 0.45,
         }
     }
 }
@@ -255,7 +261,14 @@ pub fn rectify_by_template(
         };
         worst = worst.max((a[0] - b[0]).hypot(a[1] - b[1]));
     }
-    if worst > options.max_disagreement * r * scale {
+    // The match is a similarity; a steep view foreshortens the dial away from it, and a fit
+    // that many features agree on may then move it further.
+    let allowed = if fit.inliers >= options.well_supported_inliers {
+        options.max_disagreement_well_supported
+    } else {
+        options.max_disagreement
+    };
+    if worst > allowed * r * scale {
         return Err(format!(
             "homography degenerate (moves the dial {worst:.0} px from the template match)"
         ));

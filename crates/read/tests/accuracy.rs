@@ -108,3 +108,45 @@ fn real_water_meter_dials_read_near_their_labels() {
     assert!(within >= 90, "{within} of 100 within 0.2 dial units");
     assert_eq!(wrong_ok, 0, "{wrong_ok} wrong readings reported ok");
 }
+
+/// Gauges turned 30 degrees away from the camera: the template match (a similarity) misses
+/// the foreshortening, the feature homography finds it, and the reading keeps its template
+/// precision instead of falling back to the rim.
+#[test]
+fn steeply_viewed_gauges_keep_the_homography() {
+    let spec = gaugebot_gauge::builtin("paper-type3").unwrap();
+    let reader = Reader::new(spec.clone(), ReadOptions::default()).unwrap();
+    let mut by_template = 0;
+    for seed in 300..306 {
+        let request = SceneRequest {
+            gauge: GaugeChoice::Spec(Box::new(spec.clone())),
+            view: View::Zoomed,
+            lighting: Some(LightingScene::Indoor),
+            occlusion: Some(Occlusion::None),
+            distance_m: Some(2.0),
+            yaw_deg: Some(if seed % 2 == 0 { 30.0 } else { -30.0 }),
+            ..SceneRequest::default()
+        };
+        let frame = render_frame(seed, &request, &RenderOptions::default()).unwrap();
+        let truth = frame.truth.gauges[0].value;
+        let r = reader.read(&frame.image);
+        let e = r
+            .value
+            .map(|v| (v - truth).abs() / spec.scale.minor_division);
+        if r.evidence.method == Some("template") {
+            by_template += 1;
+            let e = e.unwrap();
+            assert!(
+                e < 0.5,
+                "seed {seed}: error {e:.2} divisions through the template"
+            );
+        }
+        if r.status == Status::Ok {
+            assert!(e.unwrap() < 1.0, "seed {seed}: wrong reading reported ok");
+        }
+    }
+    assert!(
+        by_template >= 5,
+        "only {by_template} of 6 kept the homography"
+    );
+}

@@ -292,9 +292,9 @@ pub fn run(args: &BenchDetectArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The type the detector gives each counted gauge it finds at `threshold` (matched by IoU
-/// >= 0.5, best overlap first), against the truth: built-in types by name, random designs
-/// as the generic `gauge` class.
+/// The type the detector gives each counted gauge it finds at `threshold` (matched by an
+/// IoU of at least 0.5, best overlap first), against the truth: built-in types by name,
+/// random designs as the generic `gauge` class.
 fn type_rows(detector: &Detector, frames: &[TestFrame], threshold: f32) -> Vec<TypeRow> {
     let mut builtin = (0, 0);
     let mut generic = (0, 0);

@@ -232,7 +232,7 @@ pub fn fit_axis(
     let mut sw = 0.0;
     let mut sx = 0.0;
     let mut sy = 0.0;
-    let mut pts: Vec<(f64, f64, f64)> = Vec::new();
+    let mut pts: Vec<(f64, f64, f64, usize)> = Vec::new();
     for (r_idx, &r) in polar.radii_mm.iter().enumerate() {
         for c in 0..cols {
             let a = polar.angle_deg(c as f64);
@@ -250,7 +250,7 @@ pub fn fit_axis(
             sw += w;
             sx += w * x;
             sy += w * y;
-            pts.push((x, y, w));
+            pts.push((x, y, w, r_idx));
         }
     }
     if pts.len() < 6 || sw <= 0.0 {
@@ -258,7 +258,7 @@ pub fn fit_axis(
     }
     let (mx, my) = (sx / sw, sy / sw);
     let (mut cxx, mut cxy, mut cyy) = (0.0, 0.0, 0.0);
-    for &(x, y, w) in &pts {
+    for &(x, y, w, _) in &pts {
         cxx += w * (x - mx) * (x - mx);
         cxy += w * (x - mx) * (y - my);
         cyy += w * (y - my) * (y - my);
@@ -272,9 +272,10 @@ pub fn fit_axis(
     } else {
         (dx, dy)
     };
+    let ((mx, my), (dx, dy)) = refine_by_rows(&pts, polar.radii_mm.len(), (mx, my), (dx, dy));
     let mut resid2 = 0.0;
     let mut spread2 = 0.0;
-    for &(x, y, w) in &pts {
+    for &(x, y, w, _) in &pts {
         let perp = (x - mx) * (-dy) + (y - my) * dx;
         let along = (x - mx) * dx + (y - my) * dy;
         resid2 += w * perp * perp;
@@ -294,6 +295,94 @@ pub fn fit_axis(
         pivot_offset_mm: pivot_offset,
         samples: n_eff,
     })
+}
+
+/// Refines a pointer axis through `point` along `direction` by its rows: each radius's
+/// samples give one centroid across the axis, and a line is fitted to the centroids
+/// robustly, so that a row where a numeral or tick meets the pointer (its centroid
+/// pulled aside) counts less instead of turning the axis.
+fn refine_by_rows(
+    pts: &[(f64, f64, f64, usize)],
+    rows: usize,
+    point: (f64, f64),
+    direction: (f64, f64),
+) -> ((f64, f64), (f64, f64)) {
+    let (mx, my) = point;
+    let (dx, dy) = direction;
+    // Per row: sum of weights, of weight * along, of weight * across.
+    let mut sums = vec![[0.0f64; 3]; rows];
+    for &(x, y, w, row) in pts.iter() {
+        let along = (x - mx) * dx + (y - my) * dy;
+        let across = (x - mx) * (-dy) + (y - my) * dx;
+        let s = &mut sums[row];
+        s[0] += w;
+        s[1] += w * along;
+        s[2] += w * across;
+    }
+    let centroids: Vec<(f64, f64, f64)> = sums
+        .iter()
+        .filter(|s| s[0] > 0.0)
+        .map(|s| (s[1] / s[0], s[2] / s[0], s[0]))
+        .collect();
+    if centroids.len() < 4 {
+        return (point, direction);
+    }
+    // across = c0 + c1 * along: Siegel's repeated median first (it ignores up to half the
+    // rows, where least squares would bend toward a numeral), then weighted least squares
+    // with Tukey's biweight about it.
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let mut c1 = median(
+        centroids
+            .iter()
+            .map(|&(ai, ci, _)| {
+                median(
+                    centroids
+                        .iter()
+                        .filter(|&&(aj, _, _)| (aj - ai).abs() > 1e-9)
+                        .map(|&(aj, cj, _)| (cj - ci) / (aj - ai))
+                        .collect(),
+                )
+            })
+            .collect(),
+    );
+    let mut c0 = median(centroids.iter().map(|&(a, c, _)| c - c1 * a).collect());
+    // The scale from the robust start (1.4826 MAD), kept fixed: re-estimated about a
+    // bent fit it grows and lets the numeral back in. Floored so that an exact fit does
+    // not reject sub-pixel noise.
+    let residual = |c0: f64, c1: f64, &(a, c, _): &(f64, f64, f64)| (c - c0 - c1 * a).abs();
+    let scale =
+        (1.4826 * median(centroids.iter().map(|p| residual(c0, c1, p)).collect())).max(0.02);
+    let cut = 4.685 * scale;
+    let mut tukey = vec![1.0f64; centroids.len()];
+    for _ in 0..4 {
+        for (t, p) in tukey.iter_mut().zip(&centroids) {
+            let u = residual(c0, c1, p) / cut;
+            *t = if u < 1.0 { (1.0 - u * u).powi(2) } else { 0.0 };
+        }
+        let (mut s0, mut sa, mut sc, mut saa, mut sac) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for (&(a, c, w), &t) in centroids.iter().zip(&tukey) {
+            let w = w * t;
+            s0 += w;
+            sa += w * a;
+            sc += w * c;
+            saa += w * a * a;
+            sac += w * a * c;
+        }
+        let det = s0 * saa - sa * sa;
+        if s0 <= 0.0 || det.abs() < 1e-12 {
+            return (point, direction);
+        }
+        c1 = (s0 * sac - sa * sc) / det;
+        c0 = (sc - c1 * sa) / s0;
+    }
+    let norm = (1.0 + c1 * c1).sqrt();
+    // The new direction turns by atan(c1) toward the across axis (-dy, dx).
+    let (ndx, ndy) = ((dx - c1 * dy) / norm, (dy + c1 * dx) / norm);
+    let (nmx, nmy) = (mx - c0 * dy, my + c0 * dx);
+    ((nmx, nmy), (ndx, ndy))
 }
 
 /// An angle difference wrapped to `(-180, 180]`.
@@ -360,6 +449,46 @@ mod tests {
                 fit.angle_deg
             );
             assert!(fit.pivot_offset_mm < 0.5);
+        }
+    }
+
+    /// A needle 0.6 mm wide at `angle`, and beside it at radii 24-29 mm a dark patch (a
+    /// numeral) that touches it on one side, sampled finely as the reader does.
+    fn needle_beside_a_numeral(angle: f64) -> PolarImage {
+        let step = 0.1;
+        let columns = (360.0 / step) as usize;
+        let radii: Vec<f64> = (0..40).map(|i| 12.0 + i as f64 * 0.5).collect();
+        let (s, c) = angle.to_radians().sin_cos();
+        let mut samples = Vec::new();
+        for &r in &radii {
+            for col in 0..columns {
+                let a = (col as f64 * step).to_radians();
+                let (x, y) = (r * a.sin(), -r * a.cos());
+                let along = x * s - y * c;
+                let across = x * c + y * s;
+                let needle = along > 0.0 && across.abs() < 0.3;
+                let numeral = (24.0..29.0).contains(&r) && (0.3..1.5).contains(&across);
+                let v = if needle || numeral { 0.1 } else { 0.9 };
+                samples.push(Some([v, v, v]));
+            }
+        }
+        PolarImage {
+            start_deg: 0.0,
+            step_deg: step,
+            columns,
+            radii_mm: radii,
+            samples,
+        }
+    }
+
+    #[test]
+    fn a_numeral_beside_the_needle_does_not_turn_its_axis() {
+        for angle in [20.0, 200.0] {
+            let polar = needle_beside_a_numeral(angle);
+            let like = likeness(&polar, PointerContrast::Dark, 6.0);
+            let fit = fit_axis(&polar, &like, angle, 1.0, 0.3).unwrap();
+            let err = wrap_deg(fit.angle_deg - angle).abs();
+            assert!(err < 0.1, "{angle}: axis off by {err:.3} deg");
         }
     }
 

@@ -60,12 +60,20 @@ fn mean(v: &[f64]) -> f64 {
 
 #[test]
 fn simulated_paper_types_read_within_a_fraction_of_a_division() {
-    for name in ["paper-type1", "paper-type2", "paper-type3"] {
+    // Measured on these seeds: mean 0.039 / 0.006 / 0.029 divisions, max 0.11 / 0.01 / 0.08,
+    // none unread.
+    for (name, mean_bound) in [
+        ("paper-type1", 0.07),
+        ("paper-type2", 0.02),
+        ("paper-type3", 0.06),
+    ] {
         let t = read_simulated(name, 100..112, None);
         assert_eq!(t.wrong_but_ok, 0, "{name}: a wrong reading was reported ok");
-        assert!(t.unread <= 2, "{name}: {} of 12 unread", t.unread);
+        assert!(t.unread <= 1, "{name}: {} of 12 unread", t.unread);
         let m = mean(&t.errors_div);
-        assert!(m < 0.25, "{name}: mean error {m:.3} divisions");
+        assert!(m < mean_bound, "{name}: mean error {m:.3} divisions");
+        let max = t.errors_div.iter().copied().fold(0.0, f64::max);
+        assert!(max < 0.25, "{name}: max error {max:.3} divisions");
     }
 }
 

@@ -472,6 +472,22 @@ impl GaugeSpec {
                 "dial_diameter_mm must be a positive number".into(),
             );
         }
+        let positive = |fields: &[(&str, f64)]| {
+            for &(field, v) in fields {
+                if !(v.is_finite() && v > 0.0) {
+                    return bad(field, format!("{field} must be positive"));
+                }
+            }
+            Ok(())
+        };
+        let fraction = |fields: &[(&str, f64)]| {
+            for &(field, v) in fields {
+                if !(v.is_finite() && v > 0.0 && v <= 1.0) {
+                    return bad(field, format!("{field} must lie in (0, 1]"));
+                }
+            }
+            Ok(())
+        };
         let s = &self.scale;
         if !(s.min.is_finite() && s.max.is_finite()) {
             return bad("scale.min", "scale.min and scale.max must be finite".into());
@@ -584,15 +600,11 @@ impl GaugeSpec {
         }
         let p = &self.pointer;
         let radius = self.dial_diameter_mm / 2.0;
-        for (field, v) in [
+        positive(&[
             ("pointer.length_mm", p.length_mm),
             ("pointer.width_mm", p.width_mm),
             ("pointer.hub_diameter_mm", p.hub_diameter_mm),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return bad(field, format!("{field} must be positive"));
-            }
-        }
+        ])?;
         if p.length_mm > radius * 1.05 {
             return bad(
                 "pointer.length_mm",
@@ -609,25 +621,17 @@ impl GaugeSpec {
             }
         }
         let f = &self.face;
-        for (field, v) in [
+        fraction(&[
             ("face.scale_radius", f.scale_radius),
             ("face.numeral_radius", f.numeral_radius),
-        ] {
-            if !(v.is_finite() && v > 0.0 && v <= 1.0) {
-                return bad(field, format!("{field} must lie in (0, 1]"));
-            }
-        }
-        for (field, v) in [
+        ])?;
+        positive(&[
             ("face.major_tick_mm", f.major_tick_mm),
             ("face.minor_tick_mm", f.minor_tick_mm),
             ("face.major_tick_width_mm", f.major_tick_width_mm),
             ("face.minor_tick_width_mm", f.minor_tick_width_mm),
             ("face.numeral_mm", f.numeral_mm),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return bad(field, format!("{field} must be positive"));
-            }
-        }
+        ])?;
         for b in &f.bands {
             if !(b.from < b.to && b.from >= s.min - 1e-9 && b.to <= s.max + 1e-9) {
                 return bad(
@@ -642,25 +646,17 @@ impl GaugeSpec {
             }
         }
         if let Some(second) = &f.second_scale {
-            for (field, v) in [
+            positive(&[
                 ("face.second_scale.per_main_unit", second.per_main_unit),
                 ("face.second_scale.minor_division", second.minor_division),
                 ("face.second_scale.tick_mm", second.tick_mm),
                 ("face.second_scale.tick_width_mm", second.tick_width_mm),
                 ("face.second_scale.numeral_mm", second.numeral_mm),
-            ] {
-                if !(v.is_finite() && v > 0.0) {
-                    return bad(field, format!("{field} must be positive"));
-                }
-            }
-            for (field, v) in [
+            ])?;
+            fraction(&[
                 ("face.second_scale.radius", second.radius),
                 ("face.second_scale.numeral_radius", second.numeral_radius),
-            ] {
-                if !(v.is_finite() && v > 0.0 && v <= 1.0) {
-                    return bad(field, format!("{field} must lie in (0, 1]"));
-                }
-            }
+            ])?;
             if !(second.major_division.is_finite()
                 && second.major_division >= second.minor_division
                 && is_whole(second.major_division / second.minor_division))

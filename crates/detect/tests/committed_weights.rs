@@ -86,7 +86,7 @@ fn fixed_wide_scenes_give_the_gauge_box() {
 
 /// Real close-ups (the gauge fills the frame): the box covers most of the frame.
 #[test]
-#[ignore = "unfinished (issue 4): the committed weights box only the inner scale of a real close-up (IoU 0.30-0.35)"]
+#[ignore = "unfinished (issue 4): the committed weights box only the inner three quarters of a real close-up (IoU 0.34-0.37)"]
 fn real_psi_gauge_photos_are_found() {
     let d = detector();
     for name in ["gauge-1.jpg", "gauge-2.jpg"] {
@@ -105,7 +105,7 @@ fn real_psi_gauge_photos_are_found() {
 }
 
 /// Real water-meter close-ups (every tenth of the 1,000 crops): the dial fills the crop.
-/// Far from the goal (found: 30 of these 100 with the committed weights, 28 % of all 1,000
+/// Short of the goal (found: 67 of these 100 with the committed weights, 58 % of all 1,000
 /// in `gaugebot bench detect`); this bound keeps what was gained from slipping back.
 #[test]
 fn real_water_meter_close_ups_are_found_in_part() {
@@ -128,5 +128,5 @@ fn real_water_meter_close_ups_are_found_in_part() {
         }
     }
     assert_eq!(n, 100);
-    assert!(found >= 20, "{found} of {n} close-ups found");
+    assert!(found >= 50, "{found} of {n} close-ups found");
 }

@@ -220,7 +220,8 @@ pub struct AxisFit {
 /// Fits the pointer's axis by weighted least squares to the samples within `half_width_mm`
 /// of the ray at `angle_deg` whose likeness exceeds `min_likeness`. The window is a strip of
 /// constant width, not an angular wedge, so a feature running parallel to the pointer (its
-/// shadow) enters it equally at every radius and cannot turn the fit.
+/// shadow) enters it equally at every radius and cannot turn the fit. The principal axis
+/// of those samples is then refined through their rows (`refine_by_rows`).
 pub fn fit_axis(
     polar: &PolarImage,
     likeness: &[f32],
@@ -330,9 +331,11 @@ fn refine_by_rows(
     // across = c0 + c1 * along: Siegel's repeated median first (it ignores up to half the
     // rows, where least squares would bend toward a numeral), then weighted least squares
     // with Tukey's biweight about it.
-    let median = |mut v: Vec<f64>| {
+    // NaN for no values, and NaNs are left out.
+    let median = |v: Vec<f64>| {
+        let mut v: Vec<f64> = v.into_iter().filter(|x| !x.is_nan()).collect();
         v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
+        v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
     };
     let mut c1 = median(
         centroids
@@ -349,6 +352,9 @@ fn refine_by_rows(
             .collect(),
     );
     let mut c0 = median(centroids.iter().map(|&(a, c, _)| c - c1 * a).collect());
+    if !(c0.is_finite() && c1.is_finite()) {
+        return (point, direction);
+    }
     // The scale from the robust start (1.4826 MAD), kept fixed: re-estimated about a
     // bent fit it grows and lets the numeral back in. Floored so that an exact fit does
     // not reject sub-pixel noise.

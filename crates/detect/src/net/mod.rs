@@ -626,7 +626,6 @@ mod tests {
             .zip(&want.values)
             .map(|(a, b)| (a - b).abs() / b.abs().max(rms))
             .fold(0.0f32, f32::max);
-        eprintln!("DEBUG {what}: rms {rms} worst {worst}");
         for (i, (a, b)) in got.values.iter().zip(&want.values).enumerate() {
             assert!(
                 (a - b).abs() <= rel * b.abs().max(rms),

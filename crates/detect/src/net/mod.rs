@@ -620,12 +620,6 @@ mod tests {
         let rms =
             (want.values.iter().map(|v| v * v).sum::<f32>() / want.values.len() as f32).sqrt();
         assert!(rms > 0.05, "{what}: RMS {rms}, the test would be weak");
-        let worst = got
-            .values
-            .iter()
-            .zip(&want.values)
-            .map(|(a, b)| (a - b).abs() / b.abs().max(rms))
-            .fold(0.0f32, f32::max);
         for (i, (a, b)) in got.values.iter().zip(&want.values).enumerate() {
             assert!(
                 (a - b).abs() <= rel * b.abs().max(rms),

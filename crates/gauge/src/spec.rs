@@ -828,15 +828,10 @@ impl GaugeSpec {
 
     /// The numeral printed for a value.
     pub fn numeral_text(&self, value: f64) -> String {
-        let decimals = self.scale.numeral_decimals.unwrap_or_else(|| {
-            let values = self.numeral_values();
-            (0..=4)
-                .find(|&d| {
-                    let m = 10f64.powi(d as i32);
-                    values.iter().all(|v| is_whole(v * m))
-                })
-                .unwrap_or(2)
-        });
+        let decimals = self
+            .scale
+            .numeral_decimals
+            .unwrap_or_else(|| fewest_decimals(&self.numeral_values()));
         format!("{value:.decimals$}")
     }
 
@@ -888,6 +883,16 @@ const ANGLE_TOLERANCE_DEG: f64 = 1e-9;
 
 fn is_whole(x: f64) -> bool {
     (x - x.round()).abs() < 1e-6
+}
+
+/// The fewest decimals (up to 4) that print every one of `values` exactly; 2 if none do.
+pub(crate) fn fewest_decimals(values: &[f64]) -> usize {
+    (0..=4)
+        .find(|&d| {
+            let m = 10f64.powi(d as i32);
+            values.iter().all(|v| is_whole(v * m))
+        })
+        .unwrap_or(2)
 }
 
 #[cfg(test)]

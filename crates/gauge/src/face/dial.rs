@@ -265,15 +265,8 @@ fn draw_second_scale(
         raster::fill(canvas, &path, &paint, Some(clip));
     }
     let radius = second.numeral_radius * view.dial_radius_px;
-    let decimals = if ticks
-        .iter()
-        .filter(|t| t.1)
-        .all(|t| (t.0 - t.0.round()).abs() < 1e-6)
-    {
-        0
-    } else {
-        1
-    };
+    let majors: Vec<f64> = ticks.iter().filter(|t| t.1).map(|t| t.0).collect();
+    let decimals = crate::spec::fewest_decimals(&majors);
     for &(value, _, angle) in ticks.iter().filter(|t| t.1) {
         let text = format!("{value:.decimals$}");
         let center = view.polar_px(angle, radius);

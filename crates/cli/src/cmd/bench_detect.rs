@@ -9,7 +9,7 @@ use anyhow::Context;
 use gaugebot_detect::baseline::{HogSvmDetector, HogSvmOptions};
 use gaugebot_detect::boxes::BoxPx;
 use gaugebot_detect::eval::{FrameResult, GroundTruth, Roc, counts_at, point_at, roc};
-use gaugebot_detect::{DetectOptions, Detector};
+use gaugebot_detect::{DetectOptions, Detection, Detector};
 use gaugebot_read::decode::{DecodeLimits, load_rgb};
 use gaugebot_sim::dataset::{DatasetConfig, Task, image_request};
 use gaugebot_sim::{DesignFamily, GaugeTruth, Occlusion, RenderOptions, render_frame};
@@ -138,7 +138,11 @@ pub fn run(args: &BenchDetectArgs) -> anyhow::Result<()> {
     let serious = render(&seen, n / 4, Some(Occlusion::Serious), 0x5e)?;
     bar.finish_and_clear();
 
-    let (seen_results, times) = run_detector(&detector, &seen_frames);
+    let DetectorRun {
+        results: seen_results,
+        times,
+        detections: seen_detections,
+    } = run_detector(&detector, &seen_frames);
     let seen_roc = roc(&seen_results);
     let mut detectors = vec![row(
         "YOLOv3-tiny-dw (ours)",
@@ -169,7 +173,7 @@ pub fn run(args: &BenchDetectArgs) -> anyhow::Result<()> {
         threshold,
         "",
     ));
-    let (unseen_results, _) = run_detector(&detector, &unseen_frames);
+    let unseen_results = run_detector(&detector, &unseen_frames).results;
     let families: Vec<&str> = held_out.iter().map(|f| f.name()).collect();
     hits.push(hit_row(
         "simulated, held-out designs",
@@ -182,7 +186,7 @@ pub fn run(args: &BenchDetectArgs) -> anyhow::Result<()> {
         ("slight occlusion", &slight),
         ("serious occlusion", &serious),
     ] {
-        let (results, _) = run_detector_with(&detector, frames, occluded_truths);
+        let results = run_detector_with(&detector, frames, occluded_truths).results;
         let hidden: Vec<f64> = frames
             .iter()
             .flat_map(|f| f.truths.iter().filter(|t| t.occluded_fraction > 0.0))
@@ -203,7 +207,7 @@ pub fn run(args: &BenchDetectArgs) -> anyhow::Result<()> {
     let data_dir = args.data.clone().unwrap_or_else(default_data_dir);
     hits.extend(real_rows(&detector, &data_dir, threshold)?);
     let composites = composite_frames(&data_dir, &seen, n / 4, args.quiet)?;
-    let (results, _) = run_detector(&detector, &composites);
+    let results = run_detector(&detector, &composites).results;
     hits.push(hit_row(
         "real gauges in wide views",
         &results,
@@ -213,7 +217,7 @@ pub fn run(args: &BenchDetectArgs) -> anyhow::Result<()> {
     ));
 
     let by_size = size_rows(&seen_results, threshold);
-    let types = type_rows(&detector, &seen_frames, threshold);
+    let types = type_rows(&seen_frames, &seen_detections, threshold);
 
     if !args.no_baseline {
         let train_config = DatasetConfig {
@@ -295,11 +299,11 @@ pub fn run(args: &BenchDetectArgs) -> anyhow::Result<()> {
 /// The type the detector gives each counted gauge it finds at `threshold` (matched by an
 /// IoU of at least 0.5, best overlap first), against the truth: built-in types by name,
 /// random designs as the generic `gauge` class.
-fn type_rows(detector: &Detector, frames: &[TestFrame], threshold: f32) -> Vec<TypeRow> {
+fn type_rows(frames: &[TestFrame], detections: &[Vec<Detection>], threshold: f32) -> Vec<TypeRow> {
     let mut builtin = (0, 0);
     let mut generic = (0, 0);
-    for f in frames {
-        let mut dets = detector.detect_scored(&f.image, threshold);
+    for (f, dets) in frames.iter().zip(detections) {
+        let mut dets: Vec<&Detection> = dets.iter().filter(|d| d.score >= threshold).collect();
         for t in f.truths.iter().filter(|t| counted(t)) {
             let b = truth_box(t);
             let best = dets
@@ -366,7 +370,15 @@ fn occluded_truths(truths: &[GaugeTruth]) -> Vec<GroundTruth> {
         .collect()
 }
 
-fn run_detector(detector: &Detector, frames: &[TestFrame]) -> (Vec<FrameResult>, Vec<f64>) {
+/// The detector over a set of frames: what the evaluation needs, the time per frame, and
+/// the detections themselves (with their types).
+struct DetectorRun {
+    results: Vec<FrameResult>,
+    times: Vec<f64>,
+    detections: Vec<Vec<Detection>>,
+}
+
+fn run_detector(detector: &Detector, frames: &[TestFrame]) -> DetectorRun {
     run_detector_with(detector, frames, truths_of)
 }
 
@@ -374,19 +386,23 @@ fn run_detector_with(
     detector: &Detector,
     frames: &[TestFrame],
     truths: fn(&[GaugeTruth]) -> Vec<GroundTruth>,
-) -> (Vec<FrameResult>, Vec<f64>) {
-    let mut results = Vec::new();
-    let mut times = Vec::new();
+) -> DetectorRun {
+    let mut run = DetectorRun {
+        results: Vec::new(),
+        times: Vec::new(),
+        detections: Vec::new(),
+    };
     for f in frames {
         let began = Instant::now();
         let dets = detector.detect_scored(&f.image, 0.01);
-        times.push(began.elapsed().as_secs_f64() * 1e3);
-        results.push(FrameResult {
+        run.times.push(began.elapsed().as_secs_f64() * 1e3);
+        run.results.push(FrameResult {
             detections: dets.iter().map(|d| (d.bbox_px, d.score)).collect(),
             truths: truths(&f.truths),
         });
+        run.detections.push(dets);
     }
-    (results, times)
+    run
 }
 
 fn row(

@@ -55,13 +55,18 @@ fn convolve_rows(image: &GrayF32, kernel: &[f32]) -> GrayF32 {
         padded.extend(std::iter::repeat_n(row[0], r));
         padded.extend_from_slice(row);
         padded.extend(std::iter::repeat_n(row[w - 1], r));
-        for (x, o) in row_out.iter_mut().enumerate() {
-            *o = padded[x..x + kernel.len()]
-                .iter()
-                .zip(kernel)
-                .map(|(a, k)| a * k)
-                .sum();
-        }
+        // One shifted view of the padded row per tap, accumulated in tap order across the
+        // row, so that the loop vectorises over x.
+        crate::simd::vectorized(
+            #[inline(always)]
+            || {
+                for (j, k) in kernel.iter().enumerate() {
+                    for (o, a) in row_out.iter_mut().zip(&padded[j..j + w]) {
+                        *o += a * k;
+                    }
+                }
+            },
+        );
     });
     ImageBuffer::from_raw(w as u32, h as u32, out).expect("one sample per pixel")
 }
@@ -126,13 +131,17 @@ pub fn sobel(image: &GrayF32) -> Gradients {
             let up = &src[y.saturating_sub(1) * wu..][..wu];
             let mid = &src[y * wu..][..wu];
             let down = &src[(y + 1).min(hu - 1) * wu..][..wu];
-            for x in 0..wu {
-                let l = x.saturating_sub(1);
-                let r = (x + 1).min(wu - 1);
+            let at = |x: usize, l: usize, r: usize| {
                 let gx = (up[r] - up[l]) + 2.0 * (mid[r] - mid[l]) + (down[r] - down[l]);
                 let gy = (down[l] - up[l]) + 2.0 * (down[x] - up[x]) + (down[r] - up[r]);
-                row_dx[x] = gx / 8.0;
-                row_dy[x] = gy / 8.0;
+                (gx / 8.0, gy / 8.0)
+            };
+            // The border columns clamp; the interior runs without, so that it vectorises.
+            for x in [0, wu - 1] {
+                (row_dx[x], row_dy[x]) = at(x, x.saturating_sub(1), (x + 1).min(wu - 1));
+            }
+            for x in 1..wu.saturating_sub(1) {
+                (row_dx[x], row_dy[x]) = at(x, x - 1, x + 1);
             }
         });
     Gradients {
@@ -163,29 +172,72 @@ pub fn resize_to(image: &GrayF32, width_px: u32, height_px: u32) -> GrayF32 {
     }
     let wx = resample_weights(w, width_px);
     let wy = resample_weights(h, height_px);
-    let (w, width) = (w as usize, width_px as usize);
-    let src = image.as_raw();
-    // Rows first: h x width.
-    let mut rows = vec![0.0f32; h as usize * width];
-    rows.par_chunks_mut(width).enumerate().for_each(|(y, out)| {
-        let row = &src[y * w..(y + 1) * w];
-        for (o, taps) in out.iter_mut().zip(&wx) {
-            *o = taps
-                .weights
-                .iter()
-                .enumerate()
-                .map(|(k, c)| c * row[taps.start + k])
-                .sum();
-        }
-    });
-    let mut out = vec![0.0f32; width * height_px as usize];
-    out.par_chunks_mut(width).zip(&wy).for_each(|(o, taps)| {
-        for (k, c) in taps.weights.iter().enumerate() {
-            let row = &rows[(taps.start + k) * width..][..width];
-            o.iter_mut().zip(row).for_each(|(o, a)| *o += c * a);
-        }
-    });
-    ImageBuffer::from_raw(width_px, height_px, out).expect("one sample per pixel")
+    // Both passes are linear, so either order gives the image; the vertical pass (which
+    // vectorises across the row) goes first when it shrinks, so that the horizontal pass
+    // (a gather per sample) runs over fewer rows.
+    if height_px < h {
+        let vertical = resample_columns(image.as_raw(), w as usize, &wy);
+        let out = resample_rows(&vertical, w as usize, &wx);
+        ImageBuffer::from_raw(width_px, height_px, out).expect("one sample per pixel")
+    } else {
+        let horizontal = resample_rows(image.as_raw(), w as usize, &wx);
+        let out = resample_columns(&horizontal, width_px as usize, &wy);
+        ImageBuffer::from_raw(width_px, height_px, out).expect("one sample per pixel")
+    }
+}
+
+/// Resamples every row of the row-major `src` (rows `width` long) by the taps `wx`.
+fn resample_rows(src: &[f32], width: usize, wx: &[Taps]) -> Vec<f32> {
+    // The taps laid out flat, each output's padded with zero weights to the longest, so
+    // that the inner loop has a fixed length (a zero weight adds an exact zero).
+    let n = wx.iter().map(|t| t.weights.len()).max().unwrap_or(0);
+    let starts: Vec<usize> = wx
+        .iter()
+        .map(|t| t.start.min(width - n.min(width)))
+        .collect();
+    let mut weights = vec![0.0f32; wx.len() * n];
+    for ((t, &start), w) in wx
+        .iter()
+        .zip(&starts)
+        .zip(weights.chunks_exact_mut(n.max(1)))
+    {
+        let shift = t.start - start;
+        w[shift..shift + t.weights.len()].copy_from_slice(&t.weights);
+    }
+    let mut out = vec![0.0f32; src.len() / width * wx.len()];
+    out.par_chunks_mut(wx.len().max(1))
+        .zip(src.par_chunks(width))
+        .for_each(|(out, row)| {
+            for ((o, &start), w) in out
+                .iter_mut()
+                .zip(&starts)
+                .zip(weights.chunks_exact(n.max(1)))
+            {
+                let inputs = &row[start..start + n];
+                *o = w.iter().zip(inputs).map(|(c, v)| c * v).sum();
+            }
+        });
+    out
+}
+
+/// Resamples every column of the row-major `src` (rows `width` long) by the taps `wy`, row
+/// by row so that the inner loop runs over contiguous memory.
+fn resample_columns(src: &[f32], width: usize, wy: &[Taps]) -> Vec<f32> {
+    let mut out = vec![0.0f32; width * wy.len()];
+    out.par_chunks_mut(width.max(1))
+        .zip(wy)
+        .for_each(|(o, taps)| {
+            crate::simd::vectorized(
+                #[inline(always)]
+                || {
+                    for (k, c) in taps.weights.iter().enumerate() {
+                        let row = &src[(taps.start + k) * width..][..width];
+                        o.iter_mut().zip(row).for_each(|(o, a)| *o += c * a);
+                    }
+                },
+            )
+        });
+    out
 }
 
 /// The input samples and weights that make one output sample.
@@ -321,6 +373,73 @@ mod tests {
         assert_eq!(small.dimensions(), (31, 23));
         assert!((mean(&small) - mean(&img)).abs() < 0.02);
         assert_eq!(resize(&img, 1.0).as_raw(), img.as_raw());
+    }
+
+    /// Every filter against a plain per-pixel evaluation of its definition, on sizes that
+    /// shrink, grow, keep or mix the axes, and on odd widths (vector tails, clamped borders).
+    #[test]
+    fn filters_agree_with_plain_per_pixel_loops() {
+        let img = image_from(23, 17, |x, y| ((x * 13 + y * 7) % 19) as f32 / 18.0);
+        let at = |x: i64, y: i64| img.get_pixel(x.clamp(0, 22) as u32, y.clamp(0, 16) as u32)[0];
+        for (w, h) in [(11, 8), (40, 30), (23, 17), (9, 29), (31, 5), (1, 1)] {
+            let fast = resize_to(&img, w, h);
+            let (wx, wy) = (resample_weights(23, w), resample_weights(17, h));
+            for y in 0..h {
+                for x in 0..w {
+                    let (tx, ty) = (&wx[x as usize], &wy[y as usize]);
+                    let mut plain = 0.0f32;
+                    for (j, cy) in ty.weights.iter().enumerate() {
+                        for (i, cx) in tx.weights.iter().enumerate() {
+                            plain += cy * cx * at((tx.start + i) as i64, (ty.start + j) as i64);
+                        }
+                    }
+                    let got = fast.get_pixel(x, y)[0];
+                    assert!(
+                        (got - plain).abs() < 1e-5,
+                        "{w}x{h} at ({x}, {y}): {got} vs {plain}"
+                    );
+                }
+            }
+        }
+        let kernel = gaussian_kernel(1.3);
+        let r = kernel.len() as i64 / 2;
+        let blurred = gaussian_blur(&img, 1.3);
+        let gradients = sobel(&img);
+        for y in 0..17i64 {
+            for x in 0..23i64 {
+                let plain: f32 = (0..kernel.len() as i64)
+                    .map(|j| {
+                        let row: f32 = (0..kernel.len() as i64)
+                            .map(|i| kernel[i as usize] * at(x + i - r, y + j - r))
+                            .sum();
+                        kernel[j as usize] * row
+                    })
+                    .sum();
+                let got = blurred.get_pixel(x as u32, y as u32)[0];
+                assert!(
+                    (got - plain).abs() < 1e-5,
+                    "blur at ({x}, {y}): {got} vs {plain}"
+                );
+                let gx = (at(x + 1, y - 1) + 2.0 * at(x + 1, y) + at(x + 1, y + 1)
+                    - at(x - 1, y - 1)
+                    - 2.0 * at(x - 1, y)
+                    - at(x - 1, y + 1))
+                    / 8.0;
+                let gy = (at(x - 1, y + 1) + 2.0 * at(x, y + 1) + at(x + 1, y + 1)
+                    - at(x - 1, y - 1)
+                    - 2.0 * at(x, y - 1)
+                    - at(x + 1, y - 1))
+                    / 8.0;
+                let (dx, dy) = (
+                    gradients.dx.get_pixel(x as u32, y as u32)[0],
+                    gradients.dy.get_pixel(x as u32, y as u32)[0],
+                );
+                assert!(
+                    (dx - gx).abs() < 1e-6 && (dy - gy).abs() < 1e-6,
+                    "sobel at ({x}, {y})"
+                );
+            }
+        }
     }
 
     #[test]

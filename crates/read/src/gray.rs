@@ -9,7 +9,8 @@ pub type GrayF32 = ImageBuffer<Luma<f32>, Vec<f32>>;
 pub fn gray_from_rgb(image: &RgbImage) -> GrayF32 {
     let (w, h) = image.dimensions();
     let data = image
-        .pixels()
+        .as_raw()
+        .chunks_exact(3)
         .map(|p| (0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32) / 255.0)
         .collect();
     ImageBuffer::from_raw(w, h, data).expect("one sample per pixel")

@@ -35,6 +35,7 @@ pub mod reader;
 pub mod reading;
 pub mod ring;
 pub mod scale;
+mod simd;
 pub mod template;
 pub mod thin;
 

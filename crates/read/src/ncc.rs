@@ -467,11 +467,17 @@ impl<'a> SearchSums<'a> {
     fn score_at(&self, t: &PreparedTemplate, x: usize, y: usize) -> f64 {
         let w = self.image.width() as usize;
         let data = self.image.as_raw();
-        let mut cross = 0.0f64;
-        for (v, row) in t.rows.iter().enumerate() {
-            let start = (y + v) * w + x + row.start;
-            cross += dot(&data[start..start + row.values.len()], &row.values) as f64;
-        }
+        let cross = crate::simd::vectorized(
+            #[inline(always)]
+            || {
+                let mut cross = 0.0f64;
+                for (v, row) in t.rows.iter().enumerate() {
+                    let start = (y + v) * w + x + row.start;
+                    cross += dot(&data[start..start + row.values.len()], &row.values) as f64;
+                }
+                cross
+            },
+        );
         self.score_with_cross(t, cross, x, y)
     }
 
@@ -492,13 +498,19 @@ impl<'a> SearchSums<'a> {
                 .for_each(|(j, out)| {
                     let y = j * stride as usize;
                     let mut cross = vec![0.0f64; out.len()];
-                    for (v, row) in t.rows.iter().enumerate() {
-                        let image_row = &data[(y + v) * w + row.start..];
-                        for (i, c) in cross.iter_mut().enumerate() {
-                            let x = i * stride as usize;
-                            *c += dot(&image_row[x..x + row.values.len()], &row.values) as f64;
-                        }
-                    }
+                    crate::simd::vectorized(
+                        #[inline(always)]
+                        || {
+                            for (v, row) in t.rows.iter().enumerate() {
+                                let image_row = &data[(y + v) * w + row.start..];
+                                for (i, c) in cross.iter_mut().enumerate() {
+                                    let x = i * stride as usize;
+                                    *c += dot(&image_row[x..x + row.values.len()], &row.values)
+                                        as f64;
+                                }
+                            }
+                        },
+                    );
                     let (sums, sums_sq) = self.window_sums_row(t, y, stride as usize, out.len());
                     for (i, (s, c)) in out.iter_mut().zip(&cross).enumerate() {
                         *s = self.score_from(t, *c, sums[i], sums_sq[i]) as f32;
@@ -517,7 +529,9 @@ impl<'a> SearchSums<'a> {
 /// Lanes of the dot product's accumulators, so the compiler can vectorise the sum.
 const DOT_LANES: usize = 8;
 
-/// Dot product of two equally long slices.
+/// Dot product of two equally long slices. Eight lanes of separate products and sums, no
+/// fused multiply-add: the same result in SSE2 and in one AVX2 register.
+#[inline(always)]
 fn dot(a: &[f32], b: &[f32]) -> f32 {
     let mut acc = [0.0f32; DOT_LANES];
     let ca = a.chunks_exact(DOT_LANES);
@@ -618,34 +632,87 @@ fn scaled_template(template: &GrayF32, weights: &GrayF32, scale: f64) -> Prepare
 
 /// Finds `template` (weighted by `mask`, same size, if given) in `search` by multi-scale
 /// zero-mean NCC; `None` when the template fits the search image at no scale or has no
-/// variance.
+/// variance. To search many images for one template, prepare it once with
+/// [`NccTemplate::new`].
 pub fn match_template(
     search: &GrayF32,
     template: &GrayF32,
     mask: Option<&GrayImage>,
     options: &NccOptions,
 ) -> Option<NccMatch> {
-    let weights = match mask {
-        Some(m) => {
-            assert_eq!(
-                m.dimensions(),
-                template.dimensions(),
-                "mask and template sizes differ"
-            );
-            weights_from_mask(m)
+    NccTemplate::new(template, mask, options).find(search, options)
+}
+
+/// A template with its weights and its coarse scales ([`NccOptions::scales`]) resized and
+/// prepared, for searching many images: only the finer scales around each image's best
+/// are made per search.
+#[derive(Debug, Clone)]
+pub struct NccTemplate {
+    template: GrayF32,
+    weights: GrayF32,
+    /// The options' coarse scales, each prepared.
+    coarse: Vec<PreparedTemplate>,
+    /// The scales `coarse` was made for.
+    scales: Vec<f64>,
+}
+
+impl NccTemplate {
+    /// Prepares `template` (weighted by `mask`, same size, if given) at `options.scales`.
+    ///
+    /// Panics if `mask` differs in size from `template`.
+    pub fn new(template: &GrayF32, mask: Option<&GrayImage>, options: &NccOptions) -> Self {
+        let weights = match mask {
+            Some(m) => {
+                assert_eq!(
+                    m.dimensions(),
+                    template.dimensions(),
+                    "mask and template sizes differ"
+                );
+                weights_from_mask(m)
+            }
+            None => GrayF32::from_pixel(template.width(), template.height(), image::Luma([1.0])),
+        };
+        let coarse = options
+            .scales
+            .iter()
+            .map(|&s| scaled_template(template, &weights, s))
+            .collect();
+        NccTemplate {
+            template: template.clone(),
+            weights,
+            coarse,
+            scales: options.scales.clone(),
         }
-        None => GrayF32::from_pixel(template.width(), template.height(), image::Luma([1.0])),
-    };
+    }
+
+    /// The template's size, pixels.
+    pub fn dimensions(&self) -> (u32, u32) {
+        self.template.dimensions()
+    }
+
+    /// The best match in `search` (see [`match_template`]). The coarse scales are those the
+    /// template was prepared with; `options` gives the rest.
+    pub fn find(&self, search: &GrayF32, options: &NccOptions) -> Option<NccMatch> {
+        debug_assert_eq!(self.scales, options.scales, "prepared for other scales");
+        find_prepared(self, search, options)
+    }
+}
+
+fn find_prepared(
+    prepared: &NccTemplate,
+    search: &GrayF32,
+    options: &NccOptions,
+) -> Option<NccMatch> {
+    let (template, weights) = (&prepared.template, &prepared.weights);
     let sums = SearchSums::new(search);
     let stride = options.coarse_stride_px.max(1);
     // Coarse: every scale at the coarse stride.
-    let coarse: Vec<(PreparedTemplate, ScoreMap)> = options
-        .scales
+    let coarse: Vec<(&PreparedTemplate, ScoreMap)> = prepared
+        .coarse
         .iter()
-        .map(|&s| scaled_template(template, &weights, s))
         .filter(|t| fits(t, search))
         .map(|t| {
-            let map = sums.map(&t, stride);
+            let map = sums.map(t, stride);
             (t, map)
         })
         .collect();
@@ -668,7 +735,7 @@ pub fn match_template(
     let finer: Vec<PreparedTemplate> = options
         .refine_scale_factors
         .iter()
-        .map(|f| scaled_template(template, &weights, best_scale * f))
+        .map(|f| scaled_template(template, weights, best_scale * f))
         .filter(|f| fits(f, search))
         .collect();
     let (x1, y1, w1, h1) = (
@@ -690,7 +757,7 @@ pub fn match_template(
         }
     }
     let t = if k_best < coarse.len() {
-        &coarse[k_best].0
+        coarse[k_best].0
     } else {
         &finer[k_best - coarse.len()]
     };

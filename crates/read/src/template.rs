@@ -16,7 +16,7 @@ use crate::features::orb::OrbOptions;
 use crate::features::{HomographyOptions, TemplateFeatures, estimate_image_from_template_features};
 use crate::filter::resize;
 use crate::gray::GrayF32;
-use crate::ncc::{NccOptions, match_template};
+use crate::ncc::{NccOptions, NccTemplate};
 use crate::polar::FaceToImage;
 use crate::reading::{Evidence, Timings};
 
@@ -80,6 +80,10 @@ pub struct PreparedTemplate {
     pub dial_radius_px: f64,
     /// Keypoints and descriptors of the template.
     pub features: TemplateFeatures,
+    /// The template shrunk to the NCC's working size (its dial radius
+    /// [`TemplateOptions::ncc_dial_radius_px`]) and prepared at the coarse scales: the same
+    /// for every view whose dial is at least that large.
+    pub ncc: NccTemplate,
 }
 
 impl PreparedTemplate {
@@ -116,12 +120,20 @@ impl PreparedTemplate {
             }])
         });
         let features = TemplateFeatures::new(&gray, Some(&mask), &options.homography);
+        let dial_radius_px = frame.dial_radius_px(spec);
+        let ncc = ncc_template(
+            &gray,
+            &mask,
+            options.ncc_dial_radius_px / dial_radius_px,
+            &options.ncc,
+        );
         Ok(PreparedTemplate {
             gray,
             mask,
             px_per_mm: frame.px_per_mm,
-            dial_radius_px: frame.dial_radius_px(spec),
+            dial_radius_px,
             features,
+            ncc,
         })
     }
 
@@ -130,6 +142,13 @@ impl PreparedTemplate {
         let c = self.gray.width() as f64 / 2.0;
         Homography::translation(c, c).compose(&Homography::scaling(self.px_per_mm, self.px_per_mm))
     }
+}
+
+/// The grey template and its mask resized by `scale` and prepared for the NCC search.
+fn ncc_template(gray: &GrayF32, mask: &GrayImage, scale: f64, options: &NccOptions) -> NccTemplate {
+    let small = resize(gray, scale);
+    let small_mask = resize_mask(mask, small.width(), small.height());
+    NccTemplate::new(&small, Some(&small_mask), options)
 }
 
 /// A template from a user's front-view photo: scaled and shifted so that the pivot is at
@@ -195,14 +214,16 @@ pub fn rectify_by_template(
         return Err("no dial found (circle outside the image)".into());
     };
     let small = resize(&crop, k);
-    let t_scale = s0 * k;
-    let small_template = resize(&template.gray, t_scale);
-    let small_mask = resize_mask(
-        &template.mask,
-        small_template.width(),
-        small_template.height(),
-    );
-    let found = match_template(&small, &small_template, Some(&small_mask), &options.ncc);
+    // A dial at least the NCC's working size is shrunk to it, and the template prepared at
+    // that size serves; a smaller one is searched at its own size.
+    let (t_scale, found) = if k < 1.0 {
+        let t_scale = options.ncc_dial_radius_px / template.dial_radius_px;
+        (t_scale, template.ncc.find(&small, &options.ncc))
+    } else {
+        let t_scale = s0;
+        let ncc = ncc_template(&template.gray, &template.mask, t_scale, &options.ncc);
+        (t_scale, ncc.find(&small, &options.ncc))
+    };
     timings.push("match", clock.elapsed().as_secs_f64() * 1000.0);
     clock = std::time::Instant::now();
     let Some(m) = found else {
@@ -289,14 +310,16 @@ fn crop_clamped(gray: &GrayF32, min: [f64; 2], max: [f64; 2]) -> Option<(GrayF32
     if x1 - x0 < 8.0 || y1 - y0 < 8.0 {
         return None;
     }
-    let crop = image::imageops::crop_imm(
-        gray,
-        x0 as u32,
-        y0 as u32,
-        (x1 - x0) as u32,
-        (y1 - y0) as u32,
-    );
-    Some((crop.to_image(), [x0, y0]))
+    let (cw, ch) = ((x1 - x0) as usize, (y1 - y0) as usize);
+    // Whole rows copied at once (the image crate's sub-image copies pixel by pixel).
+    let src = gray.as_raw();
+    let mut data = Vec::with_capacity(cw * ch);
+    for y in y0 as usize..y0 as usize + ch {
+        let start = y * w as usize + x0 as usize;
+        data.extend_from_slice(&src[start..start + cw]);
+    }
+    let crop = ImageBuffer::from_raw(cw as u32, ch as u32, data).expect("one sample per pixel");
+    Some((crop, [x0, y0]))
 }
 
 /// Nearest-neighbour resize of a mask to `w x h`.

@@ -87,12 +87,82 @@ pub fn match_orb(
     train: &[OrbDescriptor],
     options: &MatchOptions,
 ) -> Vec<Match> {
-    brute_force(
-        query,
-        train,
-        &|a: &OrbDescriptor, b: &OrbDescriptor| Some(a.hamming(b) as f32),
-        options,
+    let forward: Vec<Option<Match>> = query
+        .par_iter()
+        .enumerate()
+        .map(|(i, q)| {
+            let ((j, d), second) = two_nearest_hamming(q, train)?;
+            passes_ratio(d, second, options.ratio).then_some(Match {
+                query: i,
+                train: j,
+                distance: d,
+            })
+        })
+        .collect();
+    if !options.cross_check {
+        return forward.into_iter().flatten().collect();
+    }
+    cross_checked(forward, train.len(), |j| {
+        two_nearest_hamming(&train[j], query).map(|((i, _), _)| i)
+    })
+}
+
+/// [`two_nearest`] for Hamming distances: integer compares in one tight loop, run with
+/// `popcnt` where the CPU has it (the descriptor search is most of the matching time).
+fn two_nearest_hamming(
+    item: &OrbDescriptor,
+    others: &[OrbDescriptor],
+) -> Option<((usize, f32), f32)> {
+    crate::simd::vectorized(
+        #[inline(always)]
+        || {
+            let (mut best, mut best_j, mut second) = (u32::MAX, usize::MAX, u32::MAX);
+            for (j, other) in others.iter().enumerate() {
+                let d = item.hamming(other);
+                if d < best {
+                    second = best;
+                    best = d;
+                    best_j = j;
+                } else if d < second {
+                    second = d;
+                }
+            }
+            let second = if second == u32::MAX {
+                f32::INFINITY
+            } else {
+                second as f32
+            };
+            (best_j != usize::MAX).then_some(((best_j, best as f32), second))
+        },
     )
+}
+
+/// Lowe's test: the nearest distance `d` is below `ratio` times the second; a ratio of 1 or
+/// more keeps every nearest neighbour that is not beaten.
+fn passes_ratio(d: f32, second: f32, ratio: f32) -> bool {
+    d < ratio * second || (ratio >= 1.0 && d <= second)
+}
+
+/// The forward matches whose train descriptor's own nearest query (`nearest_query(train)`,
+/// asked only of train descriptors some query chose) is that query.
+fn cross_checked(
+    forward: Vec<Option<Match>>,
+    train_len: usize,
+    nearest_query: impl Fn(usize) -> Option<usize> + Sync,
+) -> Vec<Match> {
+    let mut needed = vec![false; train_len];
+    for m in forward.iter().flatten() {
+        needed[m.train] = true;
+    }
+    let backward: Vec<Option<usize>> = (0..train_len)
+        .into_par_iter()
+        .map(|j| if needed[j] { nearest_query(j) } else { None })
+        .collect();
+    forward
+        .into_iter()
+        .flatten()
+        .filter(|m| backward[m.train] == Some(m.query))
+        .collect()
 }
 
 /// The nearest and second-nearest candidates of `item` among `others`: `(index, distance)`
@@ -132,40 +202,20 @@ where
         .enumerate()
         .map(|(i, q)| {
             let ((j, d), second) = two_nearest(q, train, distance)?;
-            (d < options.ratio * second || (options.ratio >= 1.0 && d <= second)).then_some(Match {
+            passes_ratio(d, second, options.ratio).then_some(Match {
                 query: i,
                 train: j,
                 distance: d,
             })
         })
         .collect();
-    let backward: Option<Vec<Option<usize>>> = options.cross_check.then(|| {
-        // Only train descriptors that some query chose need their nearest query.
-        let mut needed = vec![false; train.len()];
-        for m in forward.iter().flatten() {
-            needed[m.train] = true;
-        }
-        train
-            .par_iter()
-            .enumerate()
-            .map(|(j, t)| {
-                if !needed[j] {
-                    return None;
-                }
-                let swapped = |a: &D, b: &D| distance(b, a);
-                two_nearest(t, query, &swapped).map(|((i, _), _)| i)
-            })
-            .collect()
-    });
-    forward
-        .into_iter()
-        .flatten()
-        .filter(|m| {
-            backward
-                .as_ref()
-                .is_none_or(|b| b[m.train] == Some(m.query))
-        })
-        .collect()
+    if !options.cross_check {
+        return forward.into_iter().flatten().collect();
+    }
+    let swapped = |a: &D, b: &D| distance(b, a);
+    cross_checked(forward, train.len(), |j| {
+        two_nearest(&train[j], query, &swapped).map(|((i, _), _)| i)
+    })
 }
 
 #[cfg(test)]
@@ -260,6 +310,25 @@ mod tests {
             // The noisy copies find their originals; random descriptors are rejected.
             assert_eq!(fast.len(), 67);
             assert!(fast.iter().all(|m| m.train == 3 * m.query));
+        }
+    }
+
+    #[test]
+    fn the_hamming_search_breaks_ties_as_the_generic_one() {
+        // Few distinct descriptors, many repeated: equal distances everywhere.
+        let pool = random_descriptors(4, 7);
+        let train: Vec<OrbDescriptor> = (0..40).map(|i| pool[(i * 7 + i / 5) % 4]).collect();
+        let query: Vec<OrbDescriptor> = (0..25).map(|i| pool[(i * 3) % 4]).collect();
+        let generic = |a: &OrbDescriptor, b: &OrbDescriptor| Some(a.hamming(b) as f32);
+        for ratio in [0.8, 1.0] {
+            for cross_check in [false, true] {
+                let options = MatchOptions { ratio, cross_check };
+                assert_eq!(
+                    match_orb(&query, &train, &options),
+                    brute_force(&query, &train, &generic, &options),
+                    "ratio {ratio}, cross-check {cross_check}"
+                );
+            }
         }
     }
 

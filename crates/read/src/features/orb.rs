@@ -38,6 +38,10 @@ const EDGE_PX: usize = HALF_PATCH_PX as usize + 1;
 const PATTERN_RADIUS_PX: f64 = 13.0;
 /// Half the side of the box averaged at each test point (5 x 5).
 const TEST_BOX_HALF_PX: i64 = 2;
+const _: () = assert!(
+    TEST_BOX_HALF_PX == 2,
+    "box_sums' row pass sums five columns"
+);
 /// Number of binary tests.
 const TESTS: usize = 256;
 /// Rotated copies of the pattern (12 degree steps, as in the ORB paper).
@@ -150,25 +154,52 @@ fn pyramid(image: &GrayF32, options: &OrbOptions) -> Vec<Level> {
 }
 
 /// The sum of the `(2 TEST_BOX_HALF_PX + 1)`-square box centred on each pixel, borders
-/// clamped; separable, one row pass and one column pass.
+/// clamped; separable, one row pass and one column pass, each a plain sum of five
+/// neighbours (the interior without clamping, so that it vectorises).
 fn box_sums(image: &GrayF32) -> Vec<f32> {
     let (w, h) = (image.width() as usize, image.height() as usize);
     let src = image.as_raw();
-    let r = TEST_BOX_HALF_PX;
+    let r = TEST_BOX_HALF_PX as usize;
     let clamp = |v: i64, n: usize| v.clamp(0, n as i64 - 1) as usize;
     let mut rows = vec![0.0f32; w * h];
-    rows.par_chunks_mut(w).enumerate().for_each(|(y, out)| {
-        let line = &src[y * w..(y + 1) * w];
-        for (x, o) in out.iter_mut().enumerate() {
-            *o = (-r..=r).map(|d| line[clamp(x as i64 + d, w)]).sum();
+    crate::simd::vectorized(|| {
+        for (line, out) in src.chunks_exact(w).zip(rows.chunks_exact_mut(w)) {
+            let clamped_sum = |x: usize| -> f32 {
+                (-(r as i64)..=r as i64)
+                    .map(|d| line[clamp(x as i64 + d, w)])
+                    .sum()
+            };
+            if w <= 2 * r {
+                for (x, o) in out.iter_mut().enumerate() {
+                    *o = clamped_sum(x);
+                }
+                continue;
+            }
+            for x in (0..r).chain(w - r..w) {
+                out[x] = clamped_sum(x);
+            }
+            // Five shifted views of the row, summed in the order `sum()` would.
+            let n = w - 2 * r;
+            let (a, b, c, d, e) = (
+                &line[..n],
+                &line[1..n + 1],
+                &line[2..n + 2],
+                &line[3..n + 3],
+                &line[4..n + 4],
+            );
+            for (i, o) in out[r..w - r].iter_mut().enumerate() {
+                *o = a[i] + b[i] + c[i] + d[i] + e[i];
+            }
         }
     });
     let mut sums = vec![0.0f32; w * h];
-    sums.par_chunks_mut(w).enumerate().for_each(|(y, out)| {
-        for d in -r..=r {
-            let line = &rows[clamp(y as i64 + d, h) * w..][..w];
-            for (o, v) in out.iter_mut().zip(line) {
-                *o += v;
+    crate::simd::vectorized(|| {
+        for (y, out) in sums.chunks_exact_mut(w).enumerate() {
+            for d in -(r as i64)..=r as i64 {
+                let line = &rows[clamp(y as i64 + d, h) * w..][..w];
+                for (o, v) in out.iter_mut().zip(line) {
+                    *o += v;
+                }
             }
         }
     });
@@ -181,38 +212,45 @@ fn resize_bilinear(image: &GrayF32, w: u32, h: u32) -> GrayF32 {
     let (sw, sh) = image.dimensions();
     let (fx, fy) = (sw as f64 / w as f64, sh as f64 / h as f64);
     let src = image.as_raw();
+    // The two source columns and the weight of the second, the same for every row.
+    let taps = |i: u32, f: f64, n: u32| {
+        let x = ((i as f64 + 0.5) * f - 0.5).clamp(0.0, (n - 1) as f64);
+        let x0 = (x.floor() as usize).min(n as usize - 1);
+        (x0, (x0 + 1).min(n as usize - 1), (x - x0 as f64) as f32)
+    };
+    let columns: Vec<(usize, usize, f32)> = (0..w).map(|i| taps(i, fx, sw)).collect();
     let mut data = vec![0.0f32; (w * h) as usize];
     data.par_chunks_mut(w as usize)
         .enumerate()
         .for_each(|(j, row)| {
-            let y = ((j as f64 + 0.5) * fy - 0.5).clamp(0.0, (sh - 1) as f64);
-            let y0 = (y.floor() as usize).min(sh as usize - 1);
-            let y1 = (y0 + 1).min(sh as usize - 1);
-            let ty = (y - y0 as f64) as f32;
-            for (i, out) in row.iter_mut().enumerate() {
-                let x = ((i as f64 + 0.5) * fx - 0.5).clamp(0.0, (sw - 1) as f64);
-                let x0 = (x.floor() as usize).min(sw as usize - 1);
-                let x1 = (x0 + 1).min(sw as usize - 1);
-                let tx = (x - x0 as f64) as f32;
-                let at = |x: usize, y: usize| src[y * sw as usize + x];
-                let top = at(x0, y0) * (1.0 - tx) + at(x1, y0) * tx;
-                let bottom = at(x0, y1) * (1.0 - tx) + at(x1, y1) * tx;
-                *out = top * (1.0 - ty) + bottom * ty;
+            let (y0, y1, ty) = taps(j as u32, fy, sh);
+            let top = &src[y0 * sw as usize..][..sw as usize];
+            let bottom = &src[y1 * sw as usize..][..sw as usize];
+            for (out, &(x0, x1, tx)) in row.iter_mut().zip(&columns) {
+                let upper = top[x0] * (1.0 - tx) + top[x1] * tx;
+                let lower = bottom[x0] * (1.0 - tx) + bottom[x1] * tx;
+                *out = upper * (1.0 - ty) + lower * ty;
             }
         });
     ImageBuffer::from_raw(w, h, data).expect("one sample per pixel")
 }
 
-/// FAST-9 score of pixel `(x, y)` (at least 3 px from the border): the sum of
-/// `|I(p) - I(c)| - t` over the circle pixels beyond the threshold on the side of the
-/// corner, or `None` if it is no corner.
+/// The offsets of [`CIRCLE`]'s pixels from the centre in a row-major image of `stride`.
+fn circle_offsets(stride: usize) -> [isize; 16] {
+    CIRCLE.map(|(dx, dy)| dy as isize * stride as isize + dx as isize)
+}
+
+/// FAST-9 score of the pixel at index `centre` (at least 3 px from the border), its circle
+/// at `offsets` ([`circle_offsets`]): the sum of `|I(p) - I(c)| - t` over the circle pixels
+/// beyond the threshold on the side of the corner, or `None` if it is no corner.
 #[inline]
-fn fast_score(image: &[f32], stride: usize, x: usize, y: usize, threshold: f32) -> Option<f32> {
-    let at = |dx: i64, dy: i64| image[(y as i64 + dy) as usize * stride + (x as i64 + dx) as usize];
-    let c = image[y * stride + x];
+fn fast_score(image: &[f32], offsets: &[isize; 16], centre: usize, threshold: f32) -> Option<f32> {
+    let circle: [f32; 16] = offsets.map(|o| image[centre.wrapping_add_signed(o)]);
+    let c = image[centre];
     let (hi, lo) = (c + threshold, c - threshold);
-    // Any 9 contiguous circle pixels include at least two of the four compass points.
-    let compass = [at(0, -3), at(3, 0), at(0, 3), at(-3, 0)];
+    // Any 9 contiguous circle pixels include at least two of the four compass points
+    // (12, 3, 6 and 9 o'clock: every fourth).
+    let compass = [circle[0], circle[4], circle[8], circle[12]];
     let bright = compass.iter().filter(|&&v| v > hi).count();
     let dark = compass.iter().filter(|&&v| v < lo).count();
     if bright < 2 && dark < 2 {
@@ -222,8 +260,7 @@ fn fast_score(image: &[f32], stride: usize, x: usize, y: usize, threshold: f32) 
     let mut dark_bits = 0u32;
     let mut bright_sum = 0.0f32;
     let mut dark_sum = 0.0f32;
-    for (k, &(dx, dy)) in CIRCLE.iter().enumerate() {
-        let v = at(dx, dy);
+    for (k, &v) in circle.iter().enumerate() {
         if v > hi {
             bright_bits |= 1 << k;
             bright_sum += v - hi;
@@ -250,14 +287,24 @@ fn fast_score(image: &[f32], stride: usize, x: usize, y: usize, threshold: f32) 
 /// Harris corner measure `det M - k tr(M)^2` of the 7 x 7 block of Sobel gradients around
 /// `(x, y)` (at least 4 px from the border).
 fn harris_score(image: &[f32], stride: usize, x: usize, y: usize) -> f32 {
-    let at = |x: i64, y: i64| image[y as usize * stride + x as usize] as f64;
+    const SIDE: usize = 2 * HARRIS_HALF_BLOCK as usize + 3;
+    // The block and its one-pixel Sobel margin, copied once.
+    let mut patch = [[0.0f64; SIDE]; SIDE];
+    let (x0, y0) = (x - SIDE / 2, y - SIDE / 2);
+    for (r, patch_row) in patch.iter_mut().enumerate() {
+        let row = &image[(y0 + r) * stride + x0..][..SIDE];
+        for (p, &v) in patch_row.iter_mut().zip(row) {
+            *p = v as f64;
+        }
+    }
     let (mut a, mut b, mut c) = (0.0, 0.0, 0.0);
-    for yy in y as i64 - HARRIS_HALF_BLOCK..=y as i64 + HARRIS_HALF_BLOCK {
-        for xx in x as i64 - HARRIS_HALF_BLOCK..=x as i64 + HARRIS_HALF_BLOCK {
-            let ix = (at(xx + 1, yy - 1) + 2.0 * at(xx + 1, yy) + at(xx + 1, yy + 1))
-                - (at(xx - 1, yy - 1) + 2.0 * at(xx - 1, yy) + at(xx - 1, yy + 1));
-            let iy = (at(xx - 1, yy + 1) + 2.0 * at(xx, yy + 1) + at(xx + 1, yy + 1))
-                - (at(xx - 1, yy - 1) + 2.0 * at(xx, yy - 1) + at(xx + 1, yy - 1));
+    for r in 1..SIDE - 1 {
+        let (above, here, below) = (&patch[r - 1], &patch[r], &patch[r + 1]);
+        for k in 1..SIDE - 1 {
+            let ix = (above[k + 1] + 2.0 * here[k + 1] + below[k + 1])
+                - (above[k - 1] + 2.0 * here[k - 1] + below[k - 1]);
+            let iy = (below[k - 1] + 2.0 * below[k] + below[k + 1])
+                - (above[k - 1] + 2.0 * above[k] + above[k + 1]);
             a += ix * ix;
             b += iy * iy;
             c += ix * iy;
@@ -267,19 +314,49 @@ fn harris_score(image: &[f32], stride: usize, x: usize, y: usize) -> f32 {
 }
 
 /// Intensity-centroid orientation of the disc of radius [`HALF_PATCH_PX`] around `(x, y)`.
+/// Each row's sum and first moment are summed in `f32` (at most 31 pixels), the rows in
+/// `f64`.
 fn centroid_angle(image: &[f32], stride: usize, x: usize, y: usize) -> f64 {
     let (mut m10, mut m01) = (0.0f64, 0.0f64);
     let r = HALF_PATCH_PX;
     for dy in -r..=r {
-        let row = (y as i64 + dy) as usize * stride;
-        let half_width = ((r * r - dy * dy) as f64).sqrt() as i64;
-        for dx in -half_width..=half_width {
-            let v = image[row + (x as i64 + dx) as usize] as f64;
-            m10 += dx as f64 * v;
-            m01 += dy as f64 * v;
+        let half_width = ((r * r - dy * dy) as f64).sqrt() as usize;
+        let centre = (y as i64 + dy) as usize * stride + x;
+        let line = &image[centre - half_width..=centre + half_width];
+        let (mut sum, mut moment) = (0.0f32, 0.0f32);
+        for (k, &v) in line.iter().enumerate() {
+            sum += v;
+            moment += (k as f32 - half_width as f32) * v;
         }
+        m10 += moment as f64;
+        m01 += dy as f64 * sum as f64;
     }
     m01.atan2(m10)
+}
+
+/// Marks the pixels of a row that may be FAST-9 corners: at least two of the four compass
+/// points of their circle beyond the threshold on one side. `centre` holds the tested
+/// pixels; `west`, `east`, `up` and `down` the compass points of each (the same row 3 px
+/// left and right, the rows 3 px above and below), all as long as `flags`. Branch-free over
+/// equally long slices, so that it vectorises; [`fast_score`] decides.
+#[inline(always)]
+fn mark_possible_corners(
+    centre: &[f32],
+    [west, east, up, down]: [&[f32]; 4],
+    threshold: f32,
+    flags: &mut [bool],
+) {
+    let n = flags.len();
+    let (centre, west, east, up, down) =
+        (&centre[..n], &west[..n], &east[..n], &up[..n], &down[..n]);
+    for i in 0..n {
+        let c = centre[i];
+        let (hi, lo) = (c + threshold, c - threshold);
+        let compass = [up[i], east[i], down[i], west[i]];
+        let bright: u32 = compass.iter().map(|&v| u32::from(v > hi)).sum();
+        let dark: u32 = compass.iter().map(|&v| u32::from(v < lo)).sum();
+        flags[i] = (bright >= 2) | (dark >= 2);
+    }
 }
 
 /// Corners of one level: FAST-9 with 3 x 3 non-maximum suppression, as `(x, y, FAST score)`
@@ -288,21 +365,41 @@ fn fast_corners(level: &Level, threshold: f32) -> Vec<(usize, usize, f32)> {
     let (w, h) = (level.image.width() as usize, level.image.height() as usize);
     let image = level.image.as_raw();
     let mut scores = vec![0.0f32; w * h];
-    scores.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-        if y < EDGE_PX - 1 || y + EDGE_PX > h {
-            return;
-        }
-        for (x, score) in row
-            .iter_mut()
-            .enumerate()
-            .take(w + 1 - EDGE_PX)
-            .skip(EDGE_PX - 1)
-        {
-            // Zero means "no corner": a corner's score is positive.
-            *score =
-                fast_score(image, w, x, y, threshold).map_or(0.0, |s| s.max(f32::MIN_POSITIVE));
-        }
-    });
+    let (x_first, x_end) = (EDGE_PX - 1, w + 1 - EDGE_PX);
+    let offsets = circle_offsets(w);
+    scores
+        .par_chunks_mut(w)
+        .enumerate()
+        .for_each(|(y, row_scores)| {
+            if y < EDGE_PX - 1 || y + EDGE_PX > h {
+                return;
+            }
+            let row = &image[y * w..][..w];
+            let up = &image[(y - 3) * w..][..w];
+            let down = &image[(y + 3) * w..][..w];
+            let mut candidates = vec![false; x_end - x_first];
+            crate::simd::vectorized(
+                #[inline(always)]
+                || {
+                    mark_possible_corners(
+                        &row[x_first..],
+                        [
+                            &row[x_first - 3..],
+                            &row[x_first + 3..],
+                            &up[x_first..],
+                            &down[x_first..],
+                        ],
+                        threshold,
+                        &mut candidates,
+                    )
+                },
+            );
+            for x in (x_first..x_end).filter(|x| candidates[x - x_first]) {
+                // Zero means "no corner": a corner's score is positive.
+                row_scores[x] = fast_score(image, &offsets, y * w + x, threshold)
+                    .map_or(0.0, |s| s.max(f32::MIN_POSITIVE));
+            }
+        });
     (EDGE_PX..h - EDGE_PX)
         .into_par_iter()
         .flat_map_iter(|y| {
@@ -609,6 +706,80 @@ mod tests {
             })
             .sum();
         assert!((sums[0] as f64 - corner).abs() < 1e-4);
+    }
+
+    /// The row-wise corner search, Harris and orientation against plain per-pixel
+    /// evaluations of their definitions.
+    #[test]
+    fn corner_measures_agree_with_plain_loops() {
+        let image = shapes(90, 70);
+        let options = OrbOptions::default();
+        let level = &pyramid(&image, &options)[0];
+        let (w, h) = (90usize, 70usize);
+        let raw = image.as_raw();
+        let at = |x: i64, y: i64| raw[y as usize * w + x as usize];
+        // FAST: every pixel scored on its own, then the same 3 x 3 suppression.
+        let mut scores = vec![0.0f32; w * h];
+        let offsets = circle_offsets(w);
+        for y in EDGE_PX - 1..=h - EDGE_PX {
+            for x in EDGE_PX - 1..=w - EDGE_PX {
+                scores[y * w + x] = fast_score(raw, &offsets, y * w + x, options.fast_threshold)
+                    .map_or(0.0, |s| s.max(f32::MIN_POSITIVE));
+            }
+        }
+        let mut plain = Vec::new();
+        for y in EDGE_PX..h - EDGE_PX {
+            for x in EDGE_PX..w - EDGE_PX {
+                let s = scores[y * w + x];
+                let beaten = (0..9).filter(|&k| k != 4).any(|k| {
+                    let n = scores[(y + k / 3 - 1) * w + x + k % 3 - 1];
+                    n > s || (k < 4 && n == s)
+                });
+                if s > 0.0 && !beaten {
+                    plain.push((x, y, s));
+                }
+            }
+        }
+        let corners = fast_corners(level, options.fast_threshold);
+        assert!(corners.len() > 20, "{} corners", corners.len());
+        assert_eq!(corners, plain);
+        for &(x, y, _) in corners.iter().take(40) {
+            // Harris: Sobel at every pixel of the 7 x 7 block.
+            let (mut a, mut b, mut c) = (0.0f64, 0.0, 0.0);
+            for yy in y as i64 - 3..=y as i64 + 3 {
+                for xx in x as i64 - 3..=x as i64 + 3 {
+                    let v = |dx: i64, dy: i64| at(xx + dx, yy + dy) as f64;
+                    let ix =
+                        v(1, -1) + 2.0 * v(1, 0) + v(1, 1) - v(-1, -1) - 2.0 * v(-1, 0) - v(-1, 1);
+                    let iy =
+                        v(-1, 1) + 2.0 * v(0, 1) + v(1, 1) - v(-1, -1) - 2.0 * v(0, -1) - v(1, -1);
+                    a += ix * ix;
+                    b += iy * iy;
+                    c += ix * iy;
+                }
+            }
+            let harris = (a * b - c * c - HARRIS_K * (a + b) * (a + b)) as f32;
+            let got = harris_score(raw, w, x, y);
+            assert!(
+                (got - harris).abs() <= 1e-4 * harris.abs().max(1.0),
+                "{got} vs {harris}"
+            );
+            // Orientation: the disc's intensity centroid, pixel by pixel.
+            let (mut m10, mut m01) = (0.0f64, 0.0f64);
+            for dy in -HALF_PATCH_PX..=HALF_PATCH_PX {
+                let half = ((HALF_PATCH_PX.pow(2) - dy * dy) as f64).sqrt() as i64;
+                for dx in -half..=half {
+                    m10 += dx as f64 * at(x as i64 + dx, y as i64 + dy) as f64;
+                    m01 += dy as f64 * at(x as i64 + dx, y as i64 + dy) as f64;
+                }
+            }
+            let angle = centroid_angle(raw, w, x, y);
+            assert!(
+                (angle - m01.atan2(m10)).abs() < 1e-4,
+                "{angle} vs {}",
+                m01.atan2(m10)
+            );
+        }
     }
 
     #[test]

@@ -91,12 +91,14 @@ pub fn likeness(polar: &PolarImage, contrast: PointerContrast, background_deg: f
             PointerContrast::Dark | PointerContrast::Light => {
                 let dark = contrast == PointerContrast::Dark;
                 let lum: Vec<Option<f32>> = row.iter().map(|s| s.map(luma)).collect();
+                // Window `s` spans `s - half .. s`: the left wall of column `c` is window
+                // `c`, its right wall window `c + 1 + half`.
+                let walls =
+                    sliding_extremes(&lum, -(half as isize), cols + half + 1, half, wraps, dark);
                 for c in 0..cols {
                     let Some(l) = lum[c] else { continue };
-                    let left =
-                        window_extreme(&lum, c as isize - half as isize, c as isize, wraps, dark);
-                    let right =
-                        window_extreme(&lum, c as isize + 1, (c + 1 + half) as isize, wraps, dark);
+                    let left = walls[c];
+                    let right = walls[c + 1 + half];
                     let (Some(a), Some(b)) = (left, right) else {
                         continue;
                     };
@@ -111,8 +113,54 @@ pub fn likeness(polar: &PolarImage, contrast: PointerContrast, background_deg: f
     out
 }
 
+/// [`window_extreme`] of every window of `len` samples starting at `first`, `first + 1`,
+/// ... (`count` of them), in one pass: a monotone queue of the candidates for the extreme
+/// (each sample enters and leaves once), the same values as window by window.
+fn sliding_extremes(
+    values: &[Option<f32>],
+    first: isize,
+    count: usize,
+    len: usize,
+    wraps: bool,
+    max: bool,
+) -> Vec<Option<f32>> {
+    let n = values.len() as isize;
+    let at = |i: isize| {
+        if wraps && n > 0 {
+            values[i.rem_euclid(n) as usize]
+        } else if (0..n).contains(&i) {
+            values[i as usize]
+        } else {
+            None
+        }
+    };
+    // `better(a, b)`: `a` wins over `b` for the extreme (ties keep the newer, equal value).
+    let better = |a: f32, b: f32| if max { a >= b } else { a <= b };
+    let mut queue: std::collections::VecDeque<(isize, f32)> = std::collections::VecDeque::new();
+    let mut out = Vec::with_capacity(count);
+    let len = len as isize;
+    for i in first..first + count as isize + len - 1 {
+        if let Some(v) = at(i) {
+            while queue.back().is_some_and(|&(_, b)| better(v, b)) {
+                queue.pop_back();
+            }
+            queue.push_back((i, v));
+        }
+        let start = i - len + 1;
+        if start >= first {
+            while queue.front().is_some_and(|&(j, _)| j < start) {
+                queue.pop_front();
+            }
+            out.push(queue.front().map(|&(_, v)| v));
+        }
+    }
+    out
+}
+
 /// Maximum (`max = true`) or minimum of the samples at indices `lo..hi`, taken modulo the
-/// length when `wraps`, else clipped to the row.
+/// length when `wraps`, else clipped to the row: the definition [`sliding_extremes`]
+/// computes fast.
+#[cfg(test)]
 fn window_extreme(
     values: &[Option<f32>],
     lo: isize,
@@ -123,7 +171,7 @@ fn window_extreme(
     let n = values.len() as isize;
     (lo..hi)
         .filter_map(|i| {
-            if wraps {
+            if wraps && n > 0 {
                 values[i.rem_euclid(n) as usize]
             } else if (0..n).contains(&i) {
                 values[i as usize]
@@ -401,6 +449,36 @@ pub fn wrap_deg(a: f64) -> f64 {
 mod tests {
     use super::*;
     use crate::polar::PolarImage;
+
+    #[test]
+    fn sliding_extremes_are_the_windows_extremes() {
+        // Gaps (samples off the image), ties and a row shorter than the window.
+        let values: Vec<Option<f32>> = (0..37)
+            .map(|i| (i % 7 != 3).then_some(((i * 11) % 13) as f32))
+            .collect();
+        for row in [&values[..], &values[..4], &values[..0]] {
+            for len in [1, 3, 8] {
+                for wraps in [false, true] {
+                    for max in [false, true] {
+                        let first = -(len as isize) - 2;
+                        let count = row.len() + 2 * len + 3;
+                        let fast = sliding_extremes(row, first, count, len, wraps, max);
+                        let plain: Vec<Option<f32>> = (0..count as isize)
+                            .map(|k| {
+                                window_extreme(row, first + k, first + k + len as isize, wraps, max)
+                            })
+                            .collect();
+                        assert_eq!(
+                            fast,
+                            plain,
+                            "len {len}, wraps {wraps}, max {max}, n {}",
+                            row.len()
+                        );
+                    }
+                }
+            }
+        }
+    }
 
     #[test]
     fn otsu_cuts_between_two_clusters_and_defaults_without_two() {

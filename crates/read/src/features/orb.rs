@@ -313,6 +313,17 @@ fn harris_score(image: &[f32], stride: usize, x: usize, y: usize) -> f32 {
     (a * b - c * c - HARRIS_K * (a + b) * (a + b)) as f32
 }
 
+/// `-HALF_PATCH_PX ..= HALF_PATCH_PX` as floats: the x offsets of a patch row's pixels.
+const CENTRED_OFFSETS: [f32; 2 * HALF_PATCH_PX as usize + 1] = {
+    let mut offsets = [0.0; 2 * HALF_PATCH_PX as usize + 1];
+    let mut k = 0;
+    while k < offsets.len() {
+        offsets[k] = k as f32 - HALF_PATCH_PX as f32;
+        k += 1;
+    }
+    offsets
+};
+
 /// Intensity-centroid orientation of the disc of radius [`HALF_PATCH_PX`] around `(x, y)`.
 /// Each row's sum and first moment are summed in `f32` (at most 31 pixels), the rows in
 /// `f64`.
@@ -323,10 +334,11 @@ fn centroid_angle(image: &[f32], stride: usize, x: usize, y: usize) -> f64 {
         let half_width = ((r * r - dy * dy) as f64).sqrt() as usize;
         let centre = (y as i64 + dy) as usize * stride + x;
         let line = &image[centre - half_width..=centre + half_width];
+        let offsets = &CENTRED_OFFSETS[HALF_PATCH_PX as usize - half_width..][..line.len()];
         let (mut sum, mut moment) = (0.0f32, 0.0f32);
-        for (k, &v) in line.iter().enumerate() {
+        for (&d, &v) in offsets.iter().zip(line) {
             sum += v;
-            moment += (k as f32 - half_width as f32) * v;
+            moment += d * v;
         }
         m10 += moment as f64;
         m01 += dy as f64 * sum as f64;

@@ -87,24 +87,13 @@ pub fn match_orb(
     train: &[OrbDescriptor],
     options: &MatchOptions,
 ) -> Vec<Match> {
-    let forward: Vec<Option<Match>> = query
-        .par_iter()
-        .enumerate()
-        .map(|(i, q)| {
-            let ((j, d), second) = two_nearest_hamming(q, train)?;
-            passes_ratio(d, second, options.ratio).then_some(Match {
-                query: i,
-                train: j,
-                distance: d,
-            })
-        })
-        .collect();
-    if !options.cross_check {
-        return forward.into_iter().flatten().collect();
-    }
-    cross_checked(forward, train.len(), |j| {
-        two_nearest_hamming(&train[j], query).map(|((i, _), _)| i)
-    })
+    ratio_matches(
+        query,
+        train,
+        two_nearest_hamming,
+        two_nearest_hamming,
+        options,
+    )
 }
 
 /// [`two_nearest`] for Hamming distances: integer compares in one tight loop, run with
@@ -197,11 +186,37 @@ where
     D: Sync,
     F: Fn(&D, &D) -> Option<f32> + Sync,
 {
+    let swapped = |a: &D, b: &D| distance(b, a);
+    ratio_matches(
+        query,
+        train,
+        |q, train| two_nearest(q, train, distance),
+        |t, query| two_nearest(t, query, &swapped),
+        options,
+    )
+}
+
+/// The rules shared by every descriptor kind: each query's nearest train descriptor
+/// (`nearest(query, train)`, with the second distance) passing Lowe's ratio, in query
+/// order, and if asked only those whose train descriptor's nearest query
+/// (`nearest_back(train, queries)`) is that query.
+fn ratio_matches<D, F, B>(
+    query: &[D],
+    train: &[D],
+    nearest: F,
+    nearest_back: B,
+    options: &MatchOptions,
+) -> Vec<Match>
+where
+    D: Sync,
+    F: Fn(&D, &[D]) -> Option<((usize, f32), f32)> + Sync,
+    B: Fn(&D, &[D]) -> Option<((usize, f32), f32)> + Sync,
+{
     let forward: Vec<Option<Match>> = query
         .par_iter()
         .enumerate()
         .map(|(i, q)| {
-            let ((j, d), second) = two_nearest(q, train, distance)?;
+            let ((j, d), second) = nearest(q, train)?;
             passes_ratio(d, second, options.ratio).then_some(Match {
                 query: i,
                 train: j,
@@ -212,9 +227,8 @@ where
     if !options.cross_check {
         return forward.into_iter().flatten().collect();
     }
-    let swapped = |a: &D, b: &D| distance(b, a);
     cross_checked(forward, train.len(), |j| {
-        two_nearest(&train[j], query, &swapped).map(|((i, _), _)| i)
+        nearest_back(&train[j], query).map(|((i, _), _)| i)
     })
 }
 

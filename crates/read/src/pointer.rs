@@ -124,16 +124,7 @@ fn sliding_extremes(
     wraps: bool,
     max: bool,
 ) -> Vec<Option<f32>> {
-    let n = values.len() as isize;
-    let at = |i: isize| {
-        if wraps && n > 0 {
-            values[i.rem_euclid(n) as usize]
-        } else if (0..n).contains(&i) {
-            values[i as usize]
-        } else {
-            None
-        }
-    };
+    let at = |i: isize| sample_at(values, i, wraps);
     // `better(a, b)`: `a` wins over `b` for the extreme (ties keep the newer, equal value).
     let better = |a: f32, b: f32| if max { a >= b } else { a <= b };
     let mut queue: std::collections::VecDeque<(isize, f32)> = std::collections::VecDeque::new();
@@ -157,6 +148,19 @@ fn sliding_extremes(
     out
 }
 
+/// The sample at index `i` of a row: taken modulo the length when `wraps`, `None` off the
+/// row otherwise.
+fn sample_at(values: &[Option<f32>], i: isize, wraps: bool) -> Option<f32> {
+    let n = values.len() as isize;
+    if wraps && n > 0 {
+        values[i.rem_euclid(n) as usize]
+    } else if (0..n).contains(&i) {
+        values[i as usize]
+    } else {
+        None
+    }
+}
+
 /// Maximum (`max = true`) or minimum of the samples at indices `lo..hi`, taken modulo the
 /// length when `wraps`, else clipped to the row: the definition [`sliding_extremes`]
 /// computes fast.
@@ -168,17 +172,8 @@ fn window_extreme(
     wraps: bool,
     max: bool,
 ) -> Option<f32> {
-    let n = values.len() as isize;
     (lo..hi)
-        .filter_map(|i| {
-            if wraps && n > 0 {
-                values[i.rem_euclid(n) as usize]
-            } else if (0..n).contains(&i) {
-                values[i as usize]
-            } else {
-                None
-            }
-        })
+        .filter_map(|i| sample_at(values, i, wraps))
         .reduce(|a, b| if max == (b > a) { b } else { a })
 }
 

@@ -84,7 +84,20 @@ pub struct PreparedTemplate {
     /// [`TemplateOptions::ncc_dial_radius_px`]) and prepared at the coarse scales: the same
     /// for every view whose dial is at least that large.
     pub ncc: NccTemplate,
+    /// Where the image's features are looked for, in template pixels offset by
+    /// [`SEARCH_PAD`] of the side: the housing widened by [`SEARCH_SLACK`] of its half-side
+    /// (the template match is a similarity; a steep view or a coarse match scale puts the
+    /// housing's edge up to about a tenth off it). Outside it the image holds only
+    /// surroundings, whose corners cost time and can only make false matches.
+    pub search_mask: GrayImage,
 }
+
+/// The window cut around the template match for the homography: this share of the
+/// template's side on each side of it.
+const SEARCH_PAD: f64 = 0.12;
+
+/// How far beyond the housing (a share of the template's half-side) image features count.
+const SEARCH_SLACK: f64 = 0.15;
 
 impl PreparedTemplate {
     /// Prepares the colour template of `spec`: drawn from the spec, or from the user's photo.
@@ -127,6 +140,8 @@ impl PreparedTemplate {
             options.ncc_dial_radius_px / dial_radius_px,
             &options.ncc,
         );
+        let pad = (size as f64 * SEARCH_PAD).round() as u32;
+        let search_mask = padded_dilation(&mask, pad, SEARCH_SLACK * size as f64 / 2.0);
         Ok(PreparedTemplate {
             gray,
             mask,
@@ -134,6 +149,7 @@ impl PreparedTemplate {
             dial_radius_px,
             features,
             ncc,
+            search_mask,
         })
     }
 
@@ -243,7 +259,7 @@ pub fn rectify_by_template(
 
     // Homography at the template's resolution: cut the matched window (with a margin) out of
     // the image and scale it so the template and image features have the same size.
-    let margin = t_side * 0.12;
+    let margin = t_side * SEARCH_PAD;
     let Some((window, [wx0, wy0])) = crop_clamped(
         gray,
         [origin[0] - margin * scale, origin[1] - margin * scale],
@@ -255,8 +271,22 @@ pub fn rectify_by_template(
         return Err("template match lies outside the image".into());
     };
     let window = resize(&window, 1.0 / scale);
-    let fit =
-        estimate_image_from_template_features(&template.features, &window, &options.homography);
+    // Window pixel p shows template pixel p - offset, search-mask pixel p - offset + pad.
+    let pad = (t_side * SEARCH_PAD).round();
+    let mask = window_mask(
+        &template.search_mask,
+        [
+            pad - (origin[0] - wx0) / scale,
+            pad - (origin[1] - wy0) / scale,
+        ],
+        window.dimensions(),
+    );
+    let fit = estimate_image_from_template_features(
+        &template.features,
+        &window,
+        Some(&mask),
+        &options.homography,
+    );
     timings.push("homography", clock.elapsed().as_secs_f64() * 1000.0);
     let Some(fit) = fit else {
         return Err("homography: too few feature inliers".into());
@@ -322,6 +352,58 @@ fn crop_clamped(gray: &GrayF32, min: [f64; 2], max: [f64; 2]) -> Option<(GrayF32
     Some((crop, [x0, y0]))
 }
 
+/// `mask` on a canvas `pad` pixels larger on every side, each set pixel widened to a disc of
+/// `radius`: per row, the hull of the discs' chords (the housings are convex along rows).
+fn padded_dilation(mask: &GrayImage, pad: u32, radius: f64) -> GrayImage {
+    let (w, h) = mask.dimensions();
+    let (pw, ph) = (w + 2 * pad, h + 2 * pad);
+    let mut hulls: Vec<Option<(f64, f64)>> = vec![None; ph as usize];
+    let reach = radius.floor() as i64;
+    for (v, row) in mask.as_raw().chunks_exact(w as usize).enumerate() {
+        let (Some(first), Some(last)) = (
+            row.iter().position(|&m| m >= 128),
+            row.iter().rposition(|&m| m >= 128),
+        ) else {
+            continue;
+        };
+        for dv in -reach..=reach {
+            let y = v as i64 + dv + pad as i64;
+            if y < 0 || y >= ph as i64 {
+                continue;
+            }
+            let half = (radius * radius - (dv * dv) as f64).sqrt();
+            let a = first as f64 + pad as f64 - half;
+            let b = last as f64 + pad as f64 + half;
+            let hull = &mut hulls[y as usize];
+            *hull = Some(hull.map_or((a, b), |(ha, hb)| (ha.min(a), hb.max(b))));
+        }
+    }
+    ImageBuffer::from_fn(pw, ph, |x, y| {
+        let inside = hulls[y as usize].is_some_and(|(a, b)| x as f64 >= a && x as f64 <= b);
+        Luma([if inside { 255 } else { 0 }])
+    })
+}
+
+/// The part of `search_mask` a window of `size` shows, the window's pixel `p` being the
+/// mask's `p + offset` (rounded); unset where the window reaches past the mask.
+fn window_mask(search_mask: &GrayImage, offset: [f64; 2], size: (u32, u32)) -> GrayImage {
+    let (mw, mh) = (search_mask.width() as i64, search_mask.height() as i64);
+    let (dx, dy) = (offset[0].round() as i64, offset[1].round() as i64);
+    let (w, h) = (size.0 as i64, size.1 as i64);
+    let mut out = GrayImage::new(size.0, size.1);
+    // The window's columns that fall on the mask, copied row by row.
+    let (x0, x1) = ((-dx).clamp(0, w), (mw - dx).clamp(0, w));
+    for y in 0..h {
+        let my = y + dy;
+        if my < 0 || my >= mh || x0 >= x1 {
+            continue;
+        }
+        let src = &search_mask.as_raw()[(my * mw + x0 + dx) as usize..][..(x1 - x0) as usize];
+        out.as_mut()[(y * w + x0) as usize..][..(x1 - x0) as usize].copy_from_slice(src);
+    }
+    out
+}
+
 /// Nearest-neighbour resize of a mask to `w x h`.
 fn resize_mask(mask: &GrayImage, w: u32, h: u32) -> GrayImage {
     let (mw, mh) = mask.dimensions();
@@ -330,4 +412,40 @@ fn resize_mask(mask: &GrayImage, w: u32, h: u32) -> GrayImage {
         let sy = ((y as f64 + 0.5) * mh as f64 / h as f64) as u32;
         *mask.get_pixel(sx.min(mw - 1), sy.min(mh - 1))
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_search_mask_is_the_housing_widened_and_follows_the_window() {
+        // A disc housing of radius 40 in a 100 px template, padded by 12 and widened by 6.
+        let mask: GrayImage = ImageBuffer::from_fn(100, 100, |x, y| {
+            let r = (x as f64 + 0.5 - 50.0).hypot(y as f64 + 0.5 - 50.0);
+            Luma([if r < 40.0 { 255 } else { 0 }])
+        });
+        let search = padded_dilation(&mask, 12, 6.0);
+        assert_eq!(search.dimensions(), (124, 124));
+        let set = |m: &GrayImage, x: u32, y: u32| m.get_pixel(x, y)[0] >= 128;
+        // The centre row reaches 40 + 6 px either side of the centre (62, 62), no further.
+        assert!(set(&search, 62 + 45, 62) && set(&search, 62 - 45, 62));
+        assert!(!set(&search, 62 + 48, 62) && !set(&search, 62 - 48, 62));
+        // Rows beyond the widened disc are empty.
+        assert!((0..124).all(|x| !set(&search, x, 62 - 48)));
+        assert!(set(&search, 62, 62 - 45));
+        // A window whose pixel p shows search-mask pixel p + (20, -10): the centre moves.
+        let window = window_mask(&search, [20.0, -10.0], (90, 80));
+        assert!(set(&window, 42, 72));
+        assert!(!set(&window, 42 + 47, 72) && !set(&window, 0, 0));
+        for y in 0..80u32 {
+            for x in 0..90u32 {
+                let (mx, my) = (x as i64 + 20, y as i64 - 10);
+                let expected = (0..124).contains(&mx)
+                    && (0..124).contains(&my)
+                    && set(&search, mx as u32, my as u32);
+                assert_eq!(set(&window, x, y), expected, "({x}, {y})");
+            }
+        }
+    }
 }

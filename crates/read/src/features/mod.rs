@@ -33,7 +33,8 @@
 //! let options = HomographyOptions::default();
 //! let features = TemplateFeatures::new(&template, Some(&mask), &options);
 //! for crop in &crops {
-//!     if let Some(fit) = estimate_image_from_template_features(&features, crop, &options) {
+//!     // No search mask: keypoints anywhere in the crop count.
+//!     if let Some(fit) = estimate_image_from_template_features(&features, crop, None, &options) {
 //!         let pivot_in_image = fit.image_from_template.apply([256.0, 256.0]);
 //!         println!("{pivot_in_image:?}: {} inliers, {:.2} px rms", fit.inliers, fit.rms_px);
 //!     }
@@ -263,27 +264,31 @@ pub fn estimate_image_from_template(
     options: &HomographyOptions,
 ) -> Option<HomographyFit> {
     let features = TemplateFeatures::new(template, template_mask, options);
-    estimate_image_from_template_features(&features, image, options)
+    estimate_image_from_template_features(&features, image, None, options)
 }
 
 /// [`estimate_image_from_template`] with a template described beforehand. The feature kind
 /// and detector settings are those `features` was built with; `options` supplies the
-/// matching and RANSAC settings.
+/// matching and RANSAC settings. Image keypoints whose support is not inside `mask` (when
+/// given) are not used.
+///
+/// Panics if `mask` differs in size from `image`.
 pub fn estimate_image_from_template_features(
     features: &TemplateFeatures,
     image: &GrayF32,
+    mask: Option<&GrayImage>,
     options: &HomographyOptions,
 ) -> Option<HomographyFit> {
     let (image_keypoints, matches) = match &features.descriptors {
         Descriptors::Surf(template_descriptors) => {
-            let (k, d) = surf_features(image, None, &features.surf);
+            let (k, d) = surf_features(image, mask, &features.surf);
             (
                 k,
                 match_surf(template_descriptors, &d, &options.match_options()),
             )
         }
         Descriptors::Orb(template_descriptors) => {
-            let (k, d) = orb_features(image, None, &features.orb);
+            let (k, d) = orb_features(image, mask, &features.orb);
             (
                 k,
                 match_orb(template_descriptors, &d, &options.match_options()),

@@ -373,17 +373,32 @@ fn mark_possible_corners(
 
 /// Corners of one level: FAST-9 with 3 x 3 non-maximum suppression, as `(x, y, FAST score)`
 /// in level pixels.
-fn fast_corners(level: &Level, threshold: f32) -> Vec<(usize, usize, f32)> {
+fn fast_corners(
+    level: &Level,
+    threshold: f32,
+    mask: Option<&GrayImage>,
+) -> Vec<(usize, usize, f32)> {
     let (w, h) = (level.image.width() as usize, level.image.height() as usize);
     let image = level.image.as_raw();
     let mut scores = vec![0.0f32; w * h];
     let (x_first, x_end) = (EDGE_PX - 1, w + 1 - EDGE_PX);
     let offsets = circle_offsets(w);
+    let spans = mask.map(|m| mask_spans(m, level.scale_xy, w, h));
     scores
         .par_chunks_mut(w)
         .enumerate()
         .for_each(|(y, row_scores)| {
             if y < EDGE_PX - 1 || y + EDGE_PX > h {
+                return;
+            }
+            let (x_first, x_end) = match &spans {
+                None => (x_first, x_end),
+                Some(spans) => match spans[y] {
+                    Some((a, b)) => (a.max(x_first), b.min(x_end)),
+                    None => return,
+                },
+            };
+            if x_first >= x_end {
                 return;
             }
             let row = &image[y * w..][..w];
@@ -416,7 +431,14 @@ fn fast_corners(level: &Level, threshold: f32) -> Vec<(usize, usize, f32)> {
         .into_par_iter()
         .flat_map_iter(|y| {
             let scores = &scores;
-            (EDGE_PX..w - EDGE_PX).filter_map(move |x| {
+            // Outside the spans every score is zero.
+            let (start, end) = match &spans {
+                None => (EDGE_PX, w - EDGE_PX),
+                Some(spans) => {
+                    spans[y].map_or((0, 0), |(a, b)| (a.max(EDGE_PX), b.min(w - EDGE_PX)))
+                }
+            };
+            (start..end.max(start)).filter_map(move |x| {
                 let s = scores[y * w + x];
                 if s <= 0.0 {
                     return None;
@@ -442,6 +464,45 @@ fn fast_corners(level: &Level, threshold: f32) -> Vec<(usize, usize, f32)> {
                 }
                 Some((x, y, s))
             })
+        })
+        .collect()
+}
+
+/// Per row of a pyramid level, the columns `[start, end)` worth a FAST test under `mask`
+/// (given at the input's size): the hull of the mask's set pixels over the input rows the
+/// level row and its neighbours cover, widened by two level pixels. A corner outside it
+/// could not keep its patch inside the mask, and the margin leaves the non-maximum
+/// suppression of those inside unchanged, so masked detection finds exactly what
+/// unmasked detection followed by the mask test finds, without testing the rest.
+fn mask_spans(
+    mask: &GrayImage,
+    scale_xy: [f64; 2],
+    w: usize,
+    h: usize,
+) -> Vec<Option<(usize, usize)>> {
+    let (mw, mh) = (mask.width() as usize, mask.height() as usize);
+    let raw = mask.as_raw();
+    let input_rows: Vec<Option<(usize, usize)>> = raw
+        .chunks_exact(mw)
+        .map(|row| {
+            let first = row.iter().position(|&v| v >= 128)?;
+            let last = row.iter().rposition(|&v| v >= 128)?;
+            Some((first, last + 1))
+        })
+        .collect();
+    (0..h)
+        .map(|y| {
+            let top = ((y as f64 - 1.0) * scale_xy[1]).floor().max(0.0) as usize;
+            let bottom = (((y + 2) as f64 * scale_xy[1]).ceil() as usize).min(mh);
+            let (a, b) = input_rows[top.min(mh)..bottom].iter().flatten().fold(
+                None,
+                |hull: Option<(usize, usize)>, &(a, b)| {
+                    Some(hull.map_or((a, b), |(ha, hb)| (ha.min(a), hb.max(b))))
+                },
+            )?;
+            let start = (a as f64 / scale_xy[0]).floor() as usize;
+            let end = (b as f64 / scale_xy[0]).ceil() as usize;
+            Some((start.saturating_sub(2), (end + 2).min(w)))
         })
         .collect()
 }
@@ -495,7 +556,7 @@ fn detect_on_pyramid(
     for (level, quota) in levels.iter().zip(quotas) {
         let w = level.image.width() as usize;
         let image = level.image.as_raw();
-        let mut found: Vec<Keypoint> = fast_corners(level, options.fast_threshold)
+        let mut found: Vec<Keypoint> = fast_corners(level, options.fast_threshold, mask)
             .into_iter()
             .map(|(x, y, fast)| Keypoint {
                 x: (x as f64 + 0.5) * level.scale_xy[0],
@@ -723,6 +784,42 @@ mod tests {
     /// The row-wise corner search, Harris and orientation against plain per-pixel
     /// evaluations of their definitions.
     #[test]
+    fn masked_detection_tests_only_the_masked_rows_and_finds_the_same_corners() {
+        // A disc mask over part of the image, on both pyramid levels: restricting FAST to
+        // the mask's rows and columns must not change which corners survive the mask test.
+        let image = shapes(160, 120);
+        let mask: GrayImage = ImageBuffer::from_fn(160, 120, |x, y| {
+            let (dx, dy) = (x as f64 - 90.0, y as f64 - 55.0);
+            Luma([if dx.hypot(dy) < 50.0 { 255 } else { 0 }])
+        });
+        let options = OrbOptions {
+            levels: 2,
+            ..OrbOptions::default()
+        };
+        for level in pyramid(&image, &options) {
+            let keep = |corners: Vec<(usize, usize, f32)>| -> Vec<(usize, usize, f32)> {
+                corners
+                    .into_iter()
+                    .filter(|&(x, y, _)| {
+                        let kx = (x as f64 + 0.5) * level.scale_xy[0];
+                        let ky = (y as f64 + 0.5) * level.scale_xy[1];
+                        mask_covers(&mask, kx, ky, HALF_PATCH_PX as f64 * level.scale)
+                    })
+                    .collect()
+            };
+            let everywhere = fast_corners(&level, options.fast_threshold, None);
+            let masked = fast_corners(&level, options.fast_threshold, Some(&mask));
+            assert!(
+                masked.len() < everywhere.len(),
+                "the mask tests fewer pixels"
+            );
+            let expected = keep(everywhere);
+            assert!(expected.len() > 3, "{} corners in the mask", expected.len());
+            assert_eq!(keep(masked), expected);
+        }
+    }
+
+    #[test]
     fn corner_measures_agree_with_plain_loops() {
         let image = shapes(90, 70);
         let options = OrbOptions::default();
@@ -752,7 +849,7 @@ mod tests {
                 }
             }
         }
-        let corners = fast_corners(level, options.fast_threshold);
+        let corners = fast_corners(level, options.fast_threshold, None);
         assert!(corners.len() > 20, "{} corners", corners.len());
         assert_eq!(corners, plain);
         for &(x, y, _) in corners.iter().take(40) {

@@ -69,7 +69,7 @@ fn check_kind(kind: FeatureKind, seeds: &[u64]) {
     );
     for &seed in seeds {
         let (image, truth, center_px) = frame(&spec, seed);
-        let fit = estimate_image_from_template_features(&features, &image, &options)
+        let fit = estimate_image_from_template_features(&features, &image, None, &options)
             .unwrap_or_else(|| panic!("{kind:?} seed {seed}: no homography"));
         let (pivot, rim) = errors(&fit, &truth, center_px, rim_radius_px);
         assert!(
@@ -197,7 +197,7 @@ fn measure_feature_kinds() {
             let mut failures = 0;
             let start = Instant::now();
             for (image, truth, center_px) in &frames {
-                match estimate_image_from_template_features(&features, image, &options) {
+                match estimate_image_from_template_features(&features, image, None, &options) {
                     Some(fit) => {
                         let (pivot, rim) = errors(&fit, truth, *center_px, rim_radius_px);
                         failures += usize::from(pivot >= 2.0 || rim >= 3.0);

@@ -72,6 +72,24 @@ fn luma(c: [f32; 3]) -> f32 {
 /// that needs both walls). Broad shadows and shading cancel, and so does the edge of a
 /// shadow, which is dark on one side only; a pointer is dark against both sides.
 pub fn likeness(polar: &PolarImage, contrast: PointerContrast, background_deg: f64) -> Vec<f32> {
+    likeness_from_depths(&depths(polar, contrast, background_deg), contrast)
+}
+
+/// [`likeness`] from the [`depths`] already measured.
+pub fn likeness_from_depths(depths: &[f32], contrast: PointerContrast) -> Vec<f32> {
+    match contrast {
+        PointerContrast::Chroma { .. } => depths.to_vec(),
+        PointerContrast::Dark | PointerContrast::Light => {
+            depths.iter().map(|d| (d * 2.0).clamp(0.0, 1.0)).collect()
+        }
+    }
+}
+
+/// The unclamped measure behind [`likeness`]: for a dark or light pointer, the valley's (or
+/// ridge's) depth below its lower wall as a share of the brighter of wall and sample (a
+/// pointer saturates [`likeness`], its fainter shadow does not stand out there but does
+/// here); for a coloured one, the chroma likeness.
+pub fn depths(polar: &PolarImage, contrast: PointerContrast, background_deg: f64) -> Vec<f32> {
     let rows = polar.rows();
     let cols = polar.columns;
     let mut out = vec![0.0f32; rows * cols];
@@ -105,7 +123,7 @@ pub fn likeness(polar: &PolarImage, contrast: PointerContrast, background_deg: f
                     // The lower wall for a dark valley, the higher floor for a light ridge.
                     let bg = if dark { a.min(b) } else { a.max(b) };
                     let d = if dark { bg - l } else { l - bg };
-                    out[r * cols + c] = (d / bg.max(l).max(0.08) * 2.0).clamp(0.0, 1.0);
+                    out[r * cols + c] = (d / bg.max(l).max(0.08)).max(0.0);
                 }
             }
         }
@@ -261,13 +279,15 @@ pub struct AxisFit {
 }
 
 /// Fits the pointer's axis by weighted least squares to the samples within `half_width_mm`
-/// of the ray at `angle_deg` whose likeness exceeds `min_likeness`. The window is a strip of
+/// of the ray at `angle_deg` whose likeness exceeds `min_likeness` and whose depth
+/// ([`depths`]) exceeds half the deepest of their row in the strip. The window is a strip of
 /// constant width, not an angular wedge, so a feature running parallel to the pointer (its
 /// shadow) enters it equally at every radius and cannot turn the fit. The principal axis
 /// of those samples is then refined through their rows (`refine_by_rows`).
 pub fn fit_axis(
     polar: &PolarImage,
     likeness: &[f32],
+    depth: &[f32],
     angle_deg: f64,
     half_width_mm: f64,
     min_likeness: f32,
@@ -277,20 +297,33 @@ pub fn fit_axis(
     let mut sx = 0.0;
     let mut sy = 0.0;
     let mut pts: Vec<(f64, f64, f64, usize)> = Vec::new();
+    let in_strip = |r: f64, c: usize| {
+        let d = wrap_deg(polar.angle_deg(c as f64) - angle_deg).to_radians();
+        d.abs() <= std::f64::consts::FRAC_PI_2 && (r * d.sin()).abs() <= half_width_mm
+    };
     for (r_idx, &r) in polar.radii_mm.iter().enumerate() {
+        let like = &likeness[r_idx * cols..][..cols];
+        let row = &depth[r_idx * cols..][..cols];
+        // Each row counts what stands above half its deepest sample (the pointer's width
+        // at half its contrast): a pointer's shadow, fainter than the pointer and beside
+        // it, is left out instead of pulling the axis its way.
+        let row_max = (0..cols)
+            .filter(|&c| in_strip(r, c))
+            .map(|c| row[c])
+            .fold(0.0f32, f32::max);
         for c in 0..cols {
+            if !in_strip(r, c) || like[c] < min_likeness {
+                continue;
+            }
+            let w = row[c];
+            if w <= 0.5 * row_max {
+                continue;
+            }
             let a = polar.angle_deg(c as f64);
-            let d = wrap_deg(a - angle_deg).to_radians();
-            if d.abs() > std::f64::consts::FRAC_PI_2 || (r * d.sin()).abs() > half_width_mm {
-                continue;
-            }
-            let w = likeness[r_idx * cols + c];
-            if w < min_likeness {
-                continue;
-            }
             let ar = a.to_radians();
             let (x, y) = (r * ar.sin(), -r * ar.cos());
-            let w = w as f64;
+            // Weighted by the depth beyond the half: the edges, half covered, count little.
+            let w = (w - 0.5 * row_max) as f64;
             sw += w;
             sx += w * x;
             sy += w * y;
@@ -517,11 +550,12 @@ mod tests {
         for angle in [0.0, 37.3, 181.0, 359.0] {
             let polar = synthetic(angle, 2.0);
             let like = likeness(&polar, PointerContrast::Dark, 6.0);
+            let depth = depths(&polar, PointerContrast::Dark, 6.0);
             let scores = column_scores(&like, polar.rows(), polar.columns, 0.3);
             let best = peaks(&scores, 10, true, 2);
             let a = polar.angle_deg(best[0].0);
             assert!(wrap_deg(a - angle).abs() < 0.6, "{angle}: peak at {a}");
-            let fit = fit_axis(&polar, &like, a, 1.0, 0.3).unwrap();
+            let fit = fit_axis(&polar, &like, &depth, a, 1.0, 0.3).unwrap();
             assert!(
                 wrap_deg(fit.angle_deg - angle).abs() < 0.3,
                 "{angle}: fit {}",
@@ -565,9 +599,62 @@ mod tests {
         for angle in [20.0, 200.0] {
             let polar = needle_beside_a_numeral(angle);
             let like = likeness(&polar, PointerContrast::Dark, 6.0);
-            let fit = fit_axis(&polar, &like, angle, 1.0, 0.3).unwrap();
+            let depth = depths(&polar, PointerContrast::Dark, 6.0);
+            let fit = fit_axis(&polar, &like, &depth, angle, 1.0, 0.3).unwrap();
             let err = wrap_deg(fit.angle_deg - angle).abs();
             assert!(err < 0.1, "{angle}: axis off by {err:.3} deg");
+        }
+    }
+
+    /// A needle 0.6 mm wide at `angle` and its shadow, as dark as `shadow` of the needle's
+    /// contrast, 0.6 mm wide and centred 0.9 mm to its clockwise side.
+    fn needle_with_shadow(angle: f64, shadow: f32) -> PolarImage {
+        let step = 0.1;
+        let columns = (360.0 / step) as usize;
+        let radii: Vec<f64> = (0..24).map(|i| 14.0 + i as f64 * 1.0).collect();
+        let (s, c) = angle.to_radians().sin_cos();
+        let mut samples = Vec::new();
+        for &r in &radii {
+            for col in 0..columns {
+                let a = (col as f64 * step).to_radians();
+                let (x, y) = (r * a.sin(), -r * a.cos());
+                let along = x * s - y * c;
+                let across = x * c + y * s;
+                let v = if along > 0.0 && across.abs() < 0.3 {
+                    0.1
+                } else if along > 0.0 && (across - 0.9).abs() < 0.3 {
+                    0.9 - 0.8 * shadow
+                } else {
+                    0.9
+                };
+                samples.push(Some([v, v, v]));
+            }
+        }
+        PolarImage {
+            start_deg: 0.0,
+            step_deg: step,
+            columns,
+            radii_mm: radii,
+            samples,
+        }
+    }
+
+    #[test]
+    fn a_fainter_shadow_beside_the_needle_does_not_turn_its_axis() {
+        // The coarse ray a little off the needle, so the strip takes in more of the shadow
+        // at one end than at the other.
+        for (angle, coarse_off) in [(10.0, 0.4), (130.0, -0.4), (250.0, 0.3)] {
+            for shadow in [0.3, 0.45] {
+                let polar = needle_with_shadow(angle, shadow);
+                let like = likeness(&polar, PointerContrast::Dark, 6.0);
+                let depth = depths(&polar, PointerContrast::Dark, 6.0);
+                let fit = fit_axis(&polar, &like, &depth, angle + coarse_off, 1.0, 0.3).unwrap();
+                let err = wrap_deg(fit.angle_deg - angle).abs();
+                assert!(
+                    err < 0.05,
+                    "{angle}, shadow {shadow}: axis off by {err:.3} deg"
+                );
+            }
         }
     }
 

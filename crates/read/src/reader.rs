@@ -15,7 +15,9 @@ use crate::dial::{
 };
 use crate::error::ReadError;
 use crate::gray::gray_from_rgb;
-use crate::pointer::{PointerContrast, column_scores, fit_axis, likeness, peaks, wrap_deg};
+use crate::pointer::{
+    PointerContrast, column_scores, depths, fit_axis, likeness_from_depths, peaks, wrap_deg,
+};
 use crate::polar::{FaceToImage, sample_polar};
 use crate::reading::{Evidence, Reading, Status, Timings};
 use crate::scale::{correct_with_ticks, detect_ticks, match_ticks};
@@ -495,7 +497,8 @@ impl Reader {
         let mid = (r_in + r_out) / 2.0;
         let pointer_width_deg = (p.width_mm.max(0.3) / mid).to_degrees();
         let background_deg = (pointer_width_deg * 3.0 + (1.0 / mid).to_degrees() * 2.0).max(3.0);
-        let like = likeness(&polar, self.pointer_contrast, background_deg);
+        let depth = depths(&polar, self.pointer_contrast, background_deg);
+        let like = likeness_from_depths(&depth, self.pointer_contrast);
         let scores = column_scores(&like, rows, columns, 0.3);
         let separation = ((pointer_width_deg * 4.0).max(6.0) / step).round() as usize;
         let candidates = peaks(&scores, separation, true, 2);
@@ -512,7 +515,7 @@ impl Reader {
         let coarse = polar.angle_deg(best_col);
         // A strip a pointer width and a sample to either side of the coarse ray.
         let half_width_mm = p.width_mm.max(0.3) + mid * step.to_radians();
-        let axis = fit_axis(&polar, &like, coarse, half_width_mm, 0.3)
+        let axis = fit_axis(&polar, &like, &depth, coarse, half_width_mm, 0.3)
             .ok_or("pointer not found (too few pointer pixels to fit its axis)")?;
         let pivot_tolerance_mm = (p.width_mm * 2.0).max(spec.dial_diameter_mm * 0.03);
         if axis.pivot_offset_mm > pivot_tolerance_mm {

@@ -129,6 +129,10 @@ pub struct PreparedScene {
 const M_PER_MM: f64 = 1e-3;
 /// Ray offset that keeps a secondary ray from meeting the surface it leaves, metres.
 const RAY_EPSILON_M: f64 = 1e-5;
+
+/// The least height of the pointer's layer above the dial, millimetres: ten ray epsilons,
+/// far below what a camera can see.
+const MIN_POINTER_LIFT_MM: f64 = 0.1;
 /// Depth of a gauge's body behind the dial, millimetres.
 const BODY_DEPTH_MM: f64 = 40.0;
 
@@ -414,8 +418,12 @@ fn gauge_primitives(g: usize, gauge: &PlacedGauge) -> Vec<Primitive> {
     let f = gauge.frame();
     let r_dial = spec.dial_diameter_mm / 2.0 * M_PER_MM;
     let r_out = spec.housing_extent_mm() / 2.0 * M_PER_MM;
-    let depth = spec.housing.depth_mm.max(spec.pointer.lift_mm + 1.0);
-    let glass_mm = (depth * 0.8).max(spec.pointer.lift_mm + 0.8);
+    // The pointer's layer keeps clear of the dial by several ray epsilons: at a lift of
+    // (nearly) zero the two planes coincide, the dial hides the pointer or a ray continuing
+    // past the pointer's clear parts skips the dial, and the dial goes dark.
+    let lift_mm = spec.pointer.lift_mm.max(MIN_POINTER_LIFT_MM);
+    let depth = spec.housing.depth_mm.max(lift_mm + 1.0);
+    let glass_mm = (depth * 0.8).max(lift_mm + 0.8);
     let square = spec.housing.shape == HousingShape::Square;
     let at = |z_mm: f64| f.world_from_face_mm(0.0, 0.0, z_mm);
     let disc = |z_mm: f64, r_inner: f64, r_outer: f64, square: bool| Shape::Annulus {
@@ -433,11 +441,7 @@ fn gauge_primitives(g: usize, gauge: &PlacedGauge) -> Vec<Primitive> {
     };
     let mut parts = vec![
         prim(disc(0.0, 0.0, r_dial, false), Role::Dial(g), true),
-        prim(
-            disc(spec.pointer.lift_mm, 0.0, r_dial, false),
-            Role::Pointer(g),
-            true,
-        ),
+        prim(disc(lift_mm, 0.0, r_dial, false), Role::Pointer(g), true),
         prim(disc(depth, r_dial, r_out, square), Role::Housing(g), true),
         prim(
             Shape::Tube {

@@ -157,3 +157,74 @@ fn negatives_have_no_gauge() {
             .is_empty()
     );
 }
+
+#[test]
+fn a_pointer_flat_on_the_dial_renders_like_a_lifted_one() {
+    // A spec may put the pointer on the dial (lift 0): the needle must still show, and the
+    // dial must not go dark, as with a small lift.
+    let render = |lift_mm: f64| {
+        let mut spec = gaugebot_gauge::builtin("paper-type1").unwrap();
+        spec.pointer.lift_mm = lift_mm;
+        let request = SceneRequest {
+            gauge: GaugeChoice::Spec(Box::new(spec)),
+            view: View::Zoomed,
+            occlusion: Some(Occlusion::None),
+            ..SceneRequest::default()
+        };
+        // Textures fine enough to hold a 0.7 mm needle.
+        let options = RenderOptions {
+            samples_per_axis: 1,
+            texture_size_px: 512,
+        };
+        let frame = gaugebot_sim::render_frame(3, &request, &options).unwrap();
+        let gt = frame.truth.gauges[0].clone();
+        (frame.image, gt)
+    };
+    let (lifted, gt) = render(0.5);
+    for lift in [0.0, 0.01] {
+        let (flat, _) = render(lift);
+        // Mean grey over the dial's box, and the darkest sample along the needle.
+        let [x, y, w, h] = gt.bbox_px.map(|v| v.max(0.0) as u32);
+        let mean = |img: &image::RgbImage| {
+            let mut sum = 0.0;
+            for yy in y..(y + h).min(img.height()) {
+                for xx in x..(x + w).min(img.width()) {
+                    sum += img
+                        .get_pixel(xx, yy)
+                        .0
+                        .iter()
+                        .map(|&v| v as f64)
+                        .sum::<f64>()
+                        / 3.0;
+                }
+            }
+            sum / (w * h) as f64
+        };
+        let (a, b) = (mean(&lifted), mean(&flat));
+        assert!(
+            (a - b).abs() < 0.05 * a,
+            "lift {lift}: dial mean {b:.1} vs {a:.1}"
+        );
+        let h_face = Homography::from_rows(gt.image_from_face);
+        let c = FACE_SIZE_PX as f64 / 2.0;
+        let ppm = gaugebot_gauge::builtin("paper-type1")
+            .unwrap()
+            .face_frame(FACE_SIZE_PX)
+            .px_per_mm;
+        let angle = gt.pointer_angle_deg.to_radians();
+        let darkest = (10..30)
+            .map(|mm| {
+                let r = mm as f64 * ppm;
+                let p = h_face
+                    .apply([c + r * angle.sin(), c - r * angle.cos()])
+                    .unwrap();
+                let px = flat.get_pixel(p[0].round() as u32, p[1].round() as u32);
+                px.0.iter().map(|&v| v as f64).sum::<f64>() / 3.0
+            })
+            .fold(f64::INFINITY, f64::min);
+        assert!(
+            darkest < 0.5 * b,
+            "lift {lift}: needle at most {darkest:.0} on a dial of {b:.0}"
+        );
+    }
+}

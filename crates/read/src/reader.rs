@@ -32,8 +32,8 @@ pub struct ReadOptions {
     pub circle: CircleOptions,
     /// Template matching and homography.
     pub template: TemplateOptions,
-    /// The dial is searched in the image reduced so that its shorter side has this many
-    /// pixels.
+    /// Without a template, the dial is searched in the image reduced so that its shorter
+    /// side has this many pixels (with one, [`TemplateOptions::dial_search_px`]).
     pub dial_search_px: f64,
     /// Angle step of the pointer search, degrees.
     pub pointer_step_deg: f64,
@@ -148,7 +148,12 @@ impl Reader {
             .min(short * 0.75);
         // The Hough transform runs on a reduced image (its cost grows with pixels times
         // radii); the template match and the rim then refine at full resolution.
-        let k = (self.options.dial_search_px / short).min(1.0);
+        let search_px = if self.template.is_some() {
+            self.options.template.dial_search_px
+        } else {
+            self.options.dial_search_px
+        };
+        let k = (search_px / short).min(1.0);
         let circles: Vec<crate::dial::Circle> = if k < 1.0 {
             let small = crate::filter::resize(&gray, k);
             let mut o = circle_options.clone();

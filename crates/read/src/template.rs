@@ -26,8 +26,14 @@ pub struct TemplateOptions {
     /// Side of the prepared front-view template, pixels.
     pub template_size_px: u32,
     /// Dial radius at which the coarse NCC search runs, pixels (the image and template are
-    /// shrunk to it; the homography then works at full resolution).
+    /// shrunk to it; the homography then works at full resolution). The match only places
+    /// the homography's window, which has a margin of an eighth of the template: at 36 px
+    /// the search costs half the instructions it did at 48 and read the same on 40 simulated
+    /// views per paper type.
     pub ncc_dial_radius_px: f64,
+    /// With a template, the dial is searched in the image reduced so that its shorter side
+    /// has this many pixels: the circle only seeds the NCC search around it.
+    pub dial_search_px: f64,
     /// NCC settings (scales, stride).
     pub ncc: NccOptions,
     /// A template match scoring less is too weak to trust.
@@ -47,7 +53,8 @@ impl Default for TemplateOptions {
     fn default() -> Self {
         TemplateOptions {
             template_size_px: 384,
-            ncc_dial_radius_px: 48.0,
+            ncc_dial_radius_px: 36.0,
+            dial_search_px: 120.0,
             ncc: NccOptions::default(),
             min_ncc_score: 0.3,
             homography: HomographyOptions {

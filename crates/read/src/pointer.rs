@@ -565,23 +565,18 @@ mod tests {
         }
     }
 
-    /// A needle 0.6 mm wide at `angle`, and beside it at radii 24-29 mm a dark patch (a
-    /// numeral) that touches it on one side, sampled finely as the reader does.
-    fn needle_beside_a_numeral(angle: f64) -> PolarImage {
+    /// A polar image sampled every 0.1 deg at `radii` of a face whose grey at radius `r`
+    /// is `grey(r, along, across)`, in millimetres along and across the ray at `angle`.
+    fn face_about(angle: f64, radii: Vec<f64>, grey: impl Fn(f64, f64, f64) -> f32) -> PolarImage {
         let step = 0.1;
         let columns = (360.0 / step) as usize;
-        let radii: Vec<f64> = (0..40).map(|i| 12.0 + i as f64 * 0.5).collect();
         let (s, c) = angle.to_radians().sin_cos();
         let mut samples = Vec::new();
         for &r in &radii {
             for col in 0..columns {
                 let a = (col as f64 * step).to_radians();
                 let (x, y) = (r * a.sin(), -r * a.cos());
-                let along = x * s - y * c;
-                let across = x * c + y * s;
-                let needle = along > 0.0 && across.abs() < 0.3;
-                let numeral = (24.0..29.0).contains(&r) && (0.3..1.5).contains(&across);
-                let v = if needle || numeral { 0.1 } else { 0.9 };
+                let v = grey(r, x * s - y * c, x * c + y * s);
                 samples.push(Some([v, v, v]));
             }
         }
@@ -592,6 +587,17 @@ mod tests {
             radii_mm: radii,
             samples,
         }
+    }
+
+    /// A needle 0.6 mm wide at `angle`, and beside it at radii 24-29 mm a dark patch (a
+    /// numeral) that touches it on one side, sampled finely as the reader does.
+    fn needle_beside_a_numeral(angle: f64) -> PolarImage {
+        let radii = (0..40).map(|i| 12.0 + i as f64 * 0.5).collect();
+        face_about(angle, radii, |r, along, across| {
+            let needle = along > 0.0 && across.abs() < 0.3;
+            let numeral = (24.0..29.0).contains(&r) && (0.3..1.5).contains(&across);
+            if needle || numeral { 0.1 } else { 0.9 }
+        })
     }
 
     #[test]
@@ -609,34 +615,16 @@ mod tests {
     /// A needle 0.6 mm wide at `angle` and its shadow, as dark as `shadow` of the needle's
     /// contrast, 0.6 mm wide and centred 0.9 mm to its clockwise side.
     fn needle_with_shadow(angle: f64, shadow: f32) -> PolarImage {
-        let step = 0.1;
-        let columns = (360.0 / step) as usize;
-        let radii: Vec<f64> = (0..24).map(|i| 14.0 + i as f64 * 1.0).collect();
-        let (s, c) = angle.to_radians().sin_cos();
-        let mut samples = Vec::new();
-        for &r in &radii {
-            for col in 0..columns {
-                let a = (col as f64 * step).to_radians();
-                let (x, y) = (r * a.sin(), -r * a.cos());
-                let along = x * s - y * c;
-                let across = x * c + y * s;
-                let v = if along > 0.0 && across.abs() < 0.3 {
-                    0.1
-                } else if along > 0.0 && (across - 0.9).abs() < 0.3 {
-                    0.9 - 0.8 * shadow
-                } else {
-                    0.9
-                };
-                samples.push(Some([v, v, v]));
+        let radii = (0..24).map(|i| 14.0 + i as f64 * 1.0).collect();
+        face_about(angle, radii, |_, along, across| {
+            if along > 0.0 && across.abs() < 0.3 {
+                0.1
+            } else if along > 0.0 && (across - 0.9).abs() < 0.3 {
+                0.9 - 0.8 * shadow
+            } else {
+                0.9
             }
-        }
-        PolarImage {
-            start_deg: 0.0,
-            step_deg: step,
-            columns,
-            radii_mm: radii,
-            samples,
-        }
+        })
     }
 
     #[test]

@@ -297,22 +297,31 @@ pub fn fit_axis(
     let mut sx = 0.0;
     let mut sy = 0.0;
     let mut pts: Vec<(f64, f64, f64, usize)> = Vec::new();
-    let in_strip = |r: f64, c: usize| {
-        let d = wrap_deg(polar.angle_deg(c as f64) - angle_deg).to_radians();
-        d.abs() <= std::f64::consts::FRAC_PI_2 && (r * d.sin()).abs() <= half_width_mm
-    };
+    // The columns within a quarter turn of the ray, with the sine of their angle from it:
+    // the same for every row, so the strip's test per row is one multiplication.
+    let ahead: Vec<(usize, f64)> = (0..cols)
+        .filter_map(|c| {
+            let d = wrap_deg(polar.angle_deg(c as f64) - angle_deg).to_radians();
+            (d.abs() <= std::f64::consts::FRAC_PI_2).then_some((c, d.sin()))
+        })
+        .collect();
+    let mut strip: Vec<usize> = Vec::with_capacity(ahead.len());
     for (r_idx, &r) in polar.radii_mm.iter().enumerate() {
         let like = &likeness[r_idx * cols..][..cols];
         let row = &depth[r_idx * cols..][..cols];
+        strip.clear();
+        strip.extend(
+            ahead
+                .iter()
+                .filter(|&&(_, sin)| (r * sin).abs() <= half_width_mm)
+                .map(|&(c, _)| c),
+        );
         // Each row counts what stands above half its deepest sample (the pointer's width
         // at half its contrast): a pointer's shadow, fainter than the pointer and beside
         // it, is left out instead of pulling the axis its way.
-        let row_max = (0..cols)
-            .filter(|&c| in_strip(r, c))
-            .map(|c| row[c])
-            .fold(0.0f32, f32::max);
-        for c in 0..cols {
-            if !in_strip(r, c) || like[c] < min_likeness {
+        let row_max = strip.iter().map(|&c| row[c]).fold(0.0f32, f32::max);
+        for &c in &strip {
+            if like[c] < min_likeness {
                 continue;
             }
             let w = row[c];

@@ -13,7 +13,9 @@ use image::{GrayImage, ImageBuffer, Luma, RgbaImage};
 use crate::dial::Circle;
 use crate::error::ReadError;
 use crate::features::orb::OrbOptions;
-use crate::features::{HomographyOptions, TemplateFeatures, estimate_image_from_template_features};
+use crate::features::{
+    HomographyOptions, TemplateFeatures, estimate_image_from_template_features, set_extent,
+};
 use crate::filter::resize;
 use crate::gray::GrayF32;
 use crate::ncc::{NccOptions, NccTemplate};
@@ -367,12 +369,10 @@ fn padded_dilation(mask: &GrayImage, pad: u32, radius: f64) -> GrayImage {
     let mut hulls: Vec<Option<(f64, f64)>> = vec![None; ph as usize];
     let reach = radius.floor() as i64;
     for (v, row) in mask.as_raw().chunks_exact(w as usize).enumerate() {
-        let (Some(first), Some(last)) = (
-            row.iter().position(|&m| m >= 128),
-            row.iter().rposition(|&m| m >= 128),
-        ) else {
+        let Some((first, end)) = set_extent(row) else {
             continue;
         };
+        let last = end - 1;
         for dv in -reach..=reach {
             let y = v as i64 + dv + pad as i64;
             if y < 0 || y >= ph as i64 {

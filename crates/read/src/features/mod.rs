@@ -320,6 +320,14 @@ pub fn estimate_image_from_template_features(
     })
 }
 
+/// The columns `[first, last + 1)` between the first and the last set pixel (>= 128) of a
+/// mask row; `None` if none is set.
+pub(crate) fn set_extent(row: &[u8]) -> Option<(usize, usize)> {
+    let first = row.iter().position(|&v| v >= 128)?;
+    let last = row.iter().rposition(|&v| v >= 128)?;
+    Some((first, last + 1))
+}
+
 /// Whether `mask` is set (>= 128) at `(x, y)` and at eight points on the circle of `radius`
 /// around it; points outside the mask's image count as unset.
 pub(crate) fn mask_covers(mask: &GrayImage, x: f64, y: f64, radius: f64) -> bool {

@@ -26,7 +26,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::surf::sort_strongest_first;
-use super::{Keypoint, SplitMix64, mask_covers};
+use super::{Keypoint, SplitMix64, mask_covers, set_extent};
 use crate::gray::GrayF32;
 
 /// Radius of the orientation disc and half the side of the descriptor patch, level pixels.
@@ -391,13 +391,7 @@ fn fast_corners(
             if y < EDGE_PX - 1 || y + EDGE_PX > h {
                 return;
             }
-            let (x_first, x_end) = match &spans {
-                None => (x_first, x_end),
-                Some(spans) => match spans[y] {
-                    Some((a, b)) => (a.max(x_first), b.min(x_end)),
-                    None => return,
-                },
-            };
+            let (x_first, x_end) = within_span(spans.as_deref(), y, x_first, x_end);
             if x_first >= x_end {
                 return;
             }
@@ -432,12 +426,7 @@ fn fast_corners(
         .flat_map_iter(|y| {
             let scores = &scores;
             // Outside the spans every score is zero.
-            let (start, end) = match &spans {
-                None => (EDGE_PX, w - EDGE_PX),
-                Some(spans) => {
-                    spans[y].map_or((0, 0), |(a, b)| (a.max(EDGE_PX), b.min(w - EDGE_PX)))
-                }
-            };
+            let (start, end) = within_span(spans.as_deref(), y, EDGE_PX, w - EDGE_PX);
             (start..end.max(start)).filter_map(move |x| {
                 let s = scores[y * w + x];
                 if s <= 0.0 {
@@ -468,6 +457,20 @@ fn fast_corners(
         .collect()
 }
 
+/// The columns `[start, end)` of row `y` within both `[lo, hi)` and the row's span (all of
+/// it without spans; empty, `start >= end`, for a row without one).
+fn within_span(
+    spans: Option<&[Option<(usize, usize)>]>,
+    y: usize,
+    lo: usize,
+    hi: usize,
+) -> (usize, usize) {
+    match spans {
+        None => (lo, hi),
+        Some(spans) => spans[y].map_or((lo, lo), |(a, b)| (a.max(lo), b.min(hi))),
+    }
+}
+
 /// Per row of a pyramid level, the columns `[start, end)` worth a FAST test under `mask`
 /// (given at the input's size): the hull of the mask's set pixels over the input rows the
 /// level row and its neighbours cover, widened by two level pixels. A corner outside it
@@ -482,14 +485,7 @@ fn mask_spans(
 ) -> Vec<Option<(usize, usize)>> {
     let (mw, mh) = (mask.width() as usize, mask.height() as usize);
     let raw = mask.as_raw();
-    let input_rows: Vec<Option<(usize, usize)>> = raw
-        .chunks_exact(mw)
-        .map(|row| {
-            let first = row.iter().position(|&v| v >= 128)?;
-            let last = row.iter().rposition(|&v| v >= 128)?;
-            Some((first, last + 1))
-        })
-        .collect();
+    let input_rows: Vec<Option<(usize, usize)>> = raw.chunks_exact(mw).map(set_extent).collect();
     (0..h)
         .map(|y| {
             let top = ((y as f64 - 1.0) * scale_xy[1]).floor().max(0.0) as usize;

@@ -311,6 +311,29 @@ pub fn mask_from_weights(weights: &GrayF32) -> image::GrayImage {
     ImageBuffer::<Luma<u8>, Vec<u8>>::from_raw(w, h, data).expect("one sample per pixel")
 }
 
+/// The part of `gray` between the corners `min` and `max` (pixels, clamped to the image and
+/// rounded outward) with its top-left corner; `None` if less than 8 px remain on a side.
+pub fn crop(gray: &GrayF32, min: [f64; 2], max: [f64; 2]) -> Option<(GrayF32, [f64; 2])> {
+    let (w, h) = gray.dimensions();
+    let x0 = min[0].max(0.0).floor();
+    let y0 = min[1].max(0.0).floor();
+    let x1 = max[0].min(w as f64).ceil();
+    let y1 = max[1].min(h as f64).ceil();
+    if x1 - x0 < 8.0 || y1 - y0 < 8.0 {
+        return None;
+    }
+    let (cw, ch) = ((x1 - x0) as usize, (y1 - y0) as usize);
+    // Whole rows copied at once (the image crate's sub-image copies pixel by pixel).
+    let src = gray.as_raw();
+    let mut data = Vec::with_capacity(cw * ch);
+    for y in y0 as usize..y0 as usize + ch {
+        let start = y * w as usize + x0 as usize;
+        data.extend_from_slice(&src[start..start + cw]);
+    }
+    let crop = ImageBuffer::from_raw(cw as u32, ch as u32, data).expect("one sample per pixel");
+    Some((crop, [x0, y0]))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

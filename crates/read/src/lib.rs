@@ -21,6 +21,7 @@
 //! println!("{:?} {:?} +/- {:?}", reading.status, reading.value, reading.uncertainty);
 //! ```
 
+pub mod align;
 pub mod annotate;
 pub mod decode;
 pub mod dial;

@@ -47,9 +47,21 @@ pub struct ReadOptions {
     /// Readings with a larger uncertainty (one standard deviation), in minor divisions, are
     /// `uncertain`: a third of a division keeps an error of a whole division at 3 sigma.
     pub max_ok_uncertainty_divisions: f64,
-    /// Use the ticks seen near the pointer to correct its value (the paper's last step).
+    /// Find the scale lines near the pointer (the paper's last step) and check the
+    /// reading against them.
     pub use_ticks: bool,
+    /// Also move the pointer's angle to where those scale lines put it. Off: with the
+    /// photometric refinement the registered scale is the more exact of the two (40
+    /// simulated views per paper type, mean error in divisions without / with the
+    /// correction: 0.049 / 0.061, 0.009 / 0.013, 0.015 / 0.019), the needle standing above
+    /// the ticks it is compared with.
+    pub tick_correction: bool,
 }
+
+/// Scale lines that put the pointer more than this many minor divisions from the
+/// registered scale make the reading `uncertain` (the simulated views disagree by 0.14 at
+/// most).
+const TICK_DISAGREEMENT_DIVISIONS: f64 = 0.5;
 
 impl Default for ReadOptions {
     fn default() -> Self {
@@ -64,6 +76,7 @@ impl Default for ReadOptions {
             ambiguity_ratio: 0.8,
             max_ok_uncertainty_divisions: 1.0 / 3.0,
             use_ticks: true,
+            tick_correction: false,
         }
     }
 }
@@ -287,10 +300,18 @@ impl Reader {
                 3.5,
             );
             ev.ticks = Some([detected.len(), corr.ticks_used]);
-            if corr.ticks_used >= 2 && wrap_deg(corr.scale_angle_deg - angle).abs() < div_deg * 0.6
-            {
-                scale_angle = corr.scale_angle_deg;
-                tick_sigma_deg = corr.residual_deg / (corr.ticks_used as f64).sqrt();
+            let disagreement = wrap_deg(corr.scale_angle_deg - angle).abs();
+            if corr.ticks_used >= 2 {
+                if self.options.tick_correction && disagreement < div_deg * 0.6 {
+                    scale_angle = corr.scale_angle_deg;
+                    tick_sigma_deg = corr.residual_deg / (corr.ticks_used as f64).sqrt();
+                } else if disagreement > div_deg * TICK_DISAGREEMENT_DIVISIONS {
+                    reasons.push(format!(
+                        "the scale lines beside the pointer put it {:.2} divisions from where \
+                         the registered scale does",
+                        disagreement / div_deg
+                    ));
+                }
             }
             watch.lap(&mut t, "scale");
         }

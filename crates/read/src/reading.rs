@@ -66,6 +66,11 @@ pub struct Evidence {
     pub homography_inliers: Option<[usize; 2]>,
     /// RMS reprojection error of the homography's inliers, template pixels.
     pub homography_rms_px: Option<f64>,
+    /// Iterations of the photometric refinement of the homography, when it succeeded.
+    pub align_iterations: Option<usize>,
+    /// Standard deviation of the dial's rotation left by the photometric refinement,
+    /// degrees.
+    pub align_rotation_sigma_deg: Option<f64>,
     /// Homography from front-view face millimetres (x right, y down from the pivot) to
     /// image pixels, rows.
     pub image_from_face_mm: Option<[[f64; 3]; 3]>,

@@ -10,13 +10,14 @@ use gaugebot_gauge::spec::Template;
 use gaugebot_geometry::Homography;
 use image::{GrayImage, ImageBuffer, Luma, RgbaImage};
 
+use crate::align::{AlignOptions, AlignTemplate};
 use crate::dial::Circle;
 use crate::error::ReadError;
 use crate::features::orb::OrbOptions;
 use crate::features::{
     HomographyOptions, TemplateFeatures, estimate_image_from_template_features, set_extent,
 };
-use crate::filter::resize;
+use crate::filter::{crop, resize};
 use crate::gray::GrayF32;
 use crate::ncc::{NccOptions, NccTemplate};
 use crate::polar::FaceToImage;
@@ -49,6 +50,9 @@ pub struct TemplateOptions {
     pub well_supported_inliers: usize,
     /// ...and may move the dial this share of its radius.
     pub max_disagreement_well_supported: f64,
+    /// Dense photometric refinement of the feature homography over the printed face;
+    /// `None` keeps the feature fit.
+    pub align: Option<AlignOptions>,
 }
 
 impl Default for TemplateOptions {
@@ -73,6 +77,7 @@ impl Default for TemplateOptions {
             max_disagreement: 0.25,
             well_supported_inliers: 40,
             max_disagreement_well_supported: 0.45,
+            align: Some(AlignOptions::default()),
         }
     }
 }
@@ -99,7 +104,14 @@ pub struct PreparedTemplate {
     /// housing's edge up to about a tenth off it). Outside it the image holds only
     /// surroundings, whose corners cost time and can only make false matches.
     pub search_mask: GrayImage,
+    /// The printed face's edge pixels for the photometric refinement.
+    pub align: AlignTemplate,
 }
+
+/// Share of the dial's radius within which template pixels serve the photometric
+/// refinement: the printed face, clear of the bezel's inner edge (which stands above the
+/// dial plane).
+const ALIGN_FACE_SHARE: f64 = 0.97;
 
 /// The window cut around the template match for the homography: this share of the
 /// template's side on each side of it.
@@ -151,6 +163,15 @@ impl PreparedTemplate {
         );
         let pad = (size as f64 * SEARCH_PAD).round() as u32;
         let search_mask = padded_dilation(&mask, pad, SEARCH_SLACK * size as f64 / 2.0);
+        let c = size as f64 / 2.0;
+        let face_r = dial_radius_px * ALIGN_FACE_SHARE;
+        let align = AlignTemplate::new(
+            &gray,
+            |x, y| (x - c).hypot(y - c) < face_r,
+            [c, c],
+            dial_radius_px,
+            options.align.as_ref().unwrap_or(&AlignOptions::default()),
+        );
         Ok(PreparedTemplate {
             gray,
             mask,
@@ -159,6 +180,7 @@ impl PreparedTemplate {
             features,
             ncc,
             search_mask,
+            align,
         })
     }
 
@@ -231,14 +253,14 @@ pub fn rectify_by_template(
     let k = (options.ncc_dial_radius_px / circle.radius_px).min(1.0);
     let t_side = template.gray.width() as f64;
     let half = t_side * s0 * 1.25 * 0.5 * 1.2;
-    let Some((crop, [x0, y0])) = crop_clamped(
+    let Some((region, [x0, y0])) = crop(
         gray,
         [circle.center_px[0] - half, circle.center_px[1] - half],
         [circle.center_px[0] + half, circle.center_px[1] + half],
     ) else {
         return Err("no dial found (circle outside the image)".into());
     };
-    let small = resize(&crop, k);
+    let small = resize(&region, k);
     // A dial at least the NCC's working size is shrunk to it, and the template prepared at
     // that size serves; a smaller one is searched at its own size.
     let (t_scale, found) = if k < 1.0 {
@@ -269,7 +291,7 @@ pub fn rectify_by_template(
     // Homography at the template's resolution: cut the matched window (with a margin) out of
     // the image and scale it so the template and image features have the same size.
     let margin = t_side * SEARCH_PAD;
-    let Some((window, [wx0, wy0])) = crop_clamped(
+    let Some((window, [wx0, wy0])) = crop(
         gray,
         [origin[0] - margin * scale, origin[1] - margin * scale],
         [
@@ -302,9 +324,19 @@ pub fn rectify_by_template(
     };
     evidence.homography_inliers = Some([fit.matches, fit.inliers]);
     evidence.homography_rms_px = Some(fit.rms_px);
+    let mut window_from_template = fit.image_from_template;
+    if let Some(align) = &options.align {
+        clock = std::time::Instant::now();
+        if let Some(refined) = template.align.refine(&window, &window_from_template, align) {
+            window_from_template = refined.image_from_template;
+            evidence.align_iterations = Some(refined.iterations);
+            evidence.align_rotation_sigma_deg = Some(refined.rotation_sigma_rad.to_degrees());
+        }
+        timings.push("align", clock.elapsed().as_secs_f64() * 1000.0);
+    }
     let image_from_window =
         Homography::translation(wx0, wy0).compose(&Homography::scaling(scale, scale));
-    let image_from_template = image_from_window.compose(&fit.image_from_template);
+    let image_from_template = image_from_window.compose(&window_from_template);
     // The homography must agree with the match on where the dial is.
     let c = t_side / 2.0;
     let r = template.dial_radius_px;
@@ -336,29 +368,6 @@ pub fn rectify_by_template(
     Ok(FaceToImage {
         image_from_face_mm: image_from_template.compose(&template.template_from_face_mm()),
     })
-}
-
-/// The part of `gray` between the corners `min` and `max` (pixels, clamped to the image and
-/// rounded outward) with its top-left corner; `None` if less than 8 px remain on a side.
-fn crop_clamped(gray: &GrayF32, min: [f64; 2], max: [f64; 2]) -> Option<(GrayF32, [f64; 2])> {
-    let (w, h) = gray.dimensions();
-    let x0 = min[0].max(0.0).floor();
-    let y0 = min[1].max(0.0).floor();
-    let x1 = max[0].min(w as f64).ceil();
-    let y1 = max[1].min(h as f64).ceil();
-    if x1 - x0 < 8.0 || y1 - y0 < 8.0 {
-        return None;
-    }
-    let (cw, ch) = ((x1 - x0) as usize, (y1 - y0) as usize);
-    // Whole rows copied at once (the image crate's sub-image copies pixel by pixel).
-    let src = gray.as_raw();
-    let mut data = Vec::with_capacity(cw * ch);
-    for y in y0 as usize..y0 as usize + ch {
-        let start = y * w as usize + x0 as usize;
-        data.extend_from_slice(&src[start..start + cw]);
-    }
-    let crop = ImageBuffer::from_raw(cw as u32, ch as u32, data).expect("one sample per pixel");
-    Some((crop, [x0, y0]))
 }
 
 /// `mask` on a canvas `pad` pixels larger on every side, each set pixel widened to a disc of

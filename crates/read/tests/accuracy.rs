@@ -60,12 +60,12 @@ fn mean(v: &[f64]) -> f64 {
 
 #[test]
 fn simulated_paper_types_read_within_a_fraction_of_a_division() {
-    // Measured on these seeds: mean 0.039 / 0.006 / 0.029 divisions, max 0.11 / 0.01 / 0.08,
-    // none unread.
+    // Measured on these seeds: mean 0.025 / 0.006 / 0.020 divisions, max 0.08 / 0.02 / 0.09,
+    // none unread (before the photometric refinement: 0.039 / 0.006 / 0.029).
     for (name, mean_bound) in [
-        ("paper-type1", 0.07),
+        ("paper-type1", 0.05),
         ("paper-type2", 0.02),
-        ("paper-type3", 0.06),
+        ("paper-type3", 0.045),
     ] {
         let t = read_simulated(name, 100..112, None);
         assert_eq!(t.wrong_but_ok, 0, "{name}: a wrong reading was reported ok");
@@ -73,7 +73,7 @@ fn simulated_paper_types_read_within_a_fraction_of_a_division() {
         let m = mean(&t.errors_div);
         assert!(m < mean_bound, "{name}: mean error {m:.3} divisions");
         let max = t.errors_div.iter().copied().fold(0.0, f64::max);
-        assert!(max < 0.25, "{name}: max error {max:.3} divisions");
+        assert!(max < 0.2, "{name}: max error {max:.3} divisions");
     }
 }
 

@@ -15,7 +15,8 @@ use crate::dial::Circle;
 use crate::error::ReadError;
 use crate::features::orb::OrbOptions;
 use crate::features::{
-    HomographyOptions, TemplateFeatures, estimate_image_from_template_features, set_extent,
+    HomographyFit, HomographyOptions, TemplateFeatures, estimate_image_from_template_features,
+    set_extent,
 };
 use crate::filter::{crop, resize};
 use crate::gray::GrayF32;
@@ -41,8 +42,16 @@ pub struct TemplateOptions {
     pub ncc: NccOptions,
     /// A template match scoring less is too weak to trust.
     pub min_ncc_score: f64,
-    /// Feature and RANSAC settings.
+    /// Feature and RANSAC settings; the template's features span `homography.orb.levels`
+    /// pyramid levels.
     pub homography: HomographyOptions,
+    /// The image's features are first taken on this many pyramid levels, then, if the fit
+    /// fails, on all of them. The template match has brought the window to the template's
+    /// scale (within its 0.8-1.2 steps) and the photometric refinement gives the
+    /// precision, so one level serves all but steep views (40 simulated views per paper
+    /// type: homography 12.5 -> 7.3 ms, mean error 0.049 / 0.009 / 0.015 divisions either
+    /// way; gauges turned 30 degrees need the second level).
+    pub first_orb_levels: usize,
     /// The homography may move the dial's points at most this share of its radius away from
     /// where the template match put them.
     pub max_disagreement: f64,
@@ -66,14 +75,14 @@ impl Default for TemplateOptions {
             homography: HomographyOptions {
                 // The template match has already brought the window to the template's
                 // scale (within its 0.8-1.2 steps), so two pyramid levels cover what is
-                // left; six cost twice the time and read no better (40 simulated views per
-                // paper type: homography 29 -> 14 ms, mean error unchanged or lower).
+                // left even for a steep view; six cost twice the time and read no better.
                 orb: OrbOptions {
                     levels: 2,
                     ..OrbOptions::default()
                 },
                 ..HomographyOptions::default()
             },
+            first_orb_levels: 1,
             max_disagreement: 0.25,
             well_supported_inliers: 40,
             max_disagreement_well_supported: 0.45,
@@ -312,18 +321,68 @@ pub fn rectify_by_template(
         ],
         window.dimensions(),
     );
-    let fit = estimate_image_from_template_features(
-        &template.features,
-        &window,
-        Some(&mask),
-        &options.homography,
-    );
-    timings.push("homography", clock.elapsed().as_secs_f64() * 1000.0);
-    let Some(fit) = fit else {
-        return Err("homography: too few feature inliers".into());
+    let image_from_window =
+        Homography::translation(wx0, wy0).compose(&Homography::scaling(scale, scale));
+    // The homography must agree with the match on where the dial is.
+    let agrees = |fit: &HomographyFit| -> Result<(), String> {
+        let image_from_template = image_from_window.compose(&fit.image_from_template);
+        let c = t_side / 2.0;
+        let r = template.dial_radius_px;
+        let mut worst: f64 = 0.0;
+        for i in 0..9 {
+            let p = if i == 8 {
+                [c, c]
+            } else {
+                let a = i as f64 * std::f64::consts::FRAC_PI_4;
+                [c + r * a.cos(), c + r * a.sin()]
+            };
+            let (Some(a), Some(b)) = (image_from_template.apply(p), by_match.apply(p)) else {
+                return Err("homography degenerate (maps the dial to infinity)".into());
+            };
+            worst = worst.max((a[0] - b[0]).hypot(a[1] - b[1]));
+        }
+        // The match is a similarity; a steep view foreshortens the dial away from it, and a
+        // fit that many features agree on may then move it further.
+        let allowed = if fit.inliers >= options.well_supported_inliers {
+            options.max_disagreement_well_supported
+        } else {
+            options.max_disagreement
+        };
+        if worst > allowed * r * scale {
+            return Err(format!(
+                "homography degenerate (moves the dial {worst:.0} px from the template match)"
+            ));
+        }
+        Ok(())
     };
-    evidence.homography_inliers = Some([fit.matches, fit.inliers]);
-    evidence.homography_rms_px = Some(fit.rms_px);
+    // Features at the window's own scale first; a steep view, foreshortened beyond what
+    // they match across, takes the template's whole pyramid.
+    let mut attempt = |levels: usize| -> Result<HomographyFit, String> {
+        let homography = HomographyOptions {
+            image_orb_levels: Some(levels),
+            ..options.homography
+        };
+        let fit = estimate_image_from_template_features(
+            &template.features,
+            &window,
+            Some(&mask),
+            &homography,
+        )
+        .ok_or_else(|| "homography: too few feature inliers".to_string())?;
+        evidence.homography_inliers = Some([fit.matches, fit.inliers]);
+        evidence.homography_rms_px = Some(fit.rms_px);
+        agrees(&fit)?;
+        Ok(fit)
+    };
+    let fit = attempt(options.first_orb_levels).or_else(|first| {
+        if options.homography.orb.levels > options.first_orb_levels {
+            attempt(options.homography.orb.levels)
+        } else {
+            Err(first)
+        }
+    });
+    timings.push("homography", clock.elapsed().as_secs_f64() * 1000.0);
+    let fit = fit?;
     let mut window_from_template = fit.image_from_template;
     if let Some(align) = &options.align {
         clock = std::time::Instant::now();
@@ -334,37 +393,7 @@ pub fn rectify_by_template(
         }
         timings.push("align", clock.elapsed().as_secs_f64() * 1000.0);
     }
-    let image_from_window =
-        Homography::translation(wx0, wy0).compose(&Homography::scaling(scale, scale));
     let image_from_template = image_from_window.compose(&window_from_template);
-    // The homography must agree with the match on where the dial is.
-    let c = t_side / 2.0;
-    let r = template.dial_radius_px;
-    let mut worst: f64 = 0.0;
-    for i in 0..9 {
-        let p = if i == 8 {
-            [c, c]
-        } else {
-            let a = i as f64 * std::f64::consts::FRAC_PI_4;
-            [c + r * a.cos(), c + r * a.sin()]
-        };
-        let (Some(a), Some(b)) = (image_from_template.apply(p), by_match.apply(p)) else {
-            return Err("homography degenerate (maps the dial to infinity)".into());
-        };
-        worst = worst.max((a[0] - b[0]).hypot(a[1] - b[1]));
-    }
-    // The match is a similarity; a steep view foreshortens the dial away from it, and a fit
-    // that many features agree on may then move it further.
-    let allowed = if fit.inliers >= options.well_supported_inliers {
-        options.max_disagreement_well_supported
-    } else {
-        options.max_disagreement
-    };
-    if worst > allowed * r * scale {
-        return Err(format!(
-            "homography degenerate (moves the dial {worst:.0} px from the template match)"
-        ));
-    }
     Ok(FaceToImage {
         image_from_face_mm: image_from_template.compose(&template.template_from_face_mm()),
     })

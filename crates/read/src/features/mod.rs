@@ -111,6 +111,9 @@ pub struct HomographyOptions {
     pub surf: SurfOptions,
     /// ORB settings.
     pub orb: OrbOptions,
+    /// Pyramid levels of the image's ORB features when they differ from the template's
+    /// (`None`: the same).
+    pub image_orb_levels: Option<usize>,
 }
 
 impl Default for HomographyOptions {
@@ -139,6 +142,7 @@ impl HomographyOptions {
             seed: ransac.seed,
             surf: SurfOptions::default(),
             orb: OrbOptions::default(),
+            image_orb_levels: None,
         }
     }
 
@@ -268,8 +272,9 @@ pub fn estimate_image_from_template(
 }
 
 /// [`estimate_image_from_template`] with a template described beforehand. The feature kind
-/// and detector settings are those `features` was built with; `options` supplies the
-/// matching and RANSAC settings. Image keypoints whose support is not inside `mask` (when
+/// and detector settings are those `features` was built with (but for
+/// [`HomographyOptions::image_orb_levels`]); `options` supplies the matching and RANSAC
+/// settings. Image keypoints whose support is not inside `mask` (when
 /// given) are not used.
 ///
 /// Panics if `mask` differs in size from `image`.
@@ -288,7 +293,11 @@ pub fn estimate_image_from_template_features(
             )
         }
         Descriptors::Orb(template_descriptors) => {
-            let (k, d) = orb_features(image, mask, &features.orb);
+            let orb = OrbOptions {
+                levels: options.image_orb_levels.unwrap_or(features.orb.levels),
+                ..features.orb
+            };
+            let (k, d) = orb_features(image, mask, &orb);
             (
                 k,
                 match_orb(template_descriptors, &d, &options.match_options()),

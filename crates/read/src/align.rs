@@ -12,7 +12,7 @@ use gaugebot_geometry::Homography;
 use nalgebra::{SMatrix, SVector};
 
 use crate::filter::{crop, gaussian_blur};
-use crate::gray::GrayF32;
+use crate::gray::{GrayF32, sample_bilinear};
 
 /// Settings of the refinement.
 #[derive(Debug, Clone)]
@@ -37,8 +37,10 @@ pub struct AlignOptions {
     pub converged_px: f64,
     /// Tukey's constant in robust standard deviations.
     pub tukey_c: f64,
-    /// The refinement may move the dial's rim at most this far from the start, pixels;
-    /// further means it went to another minimum, and the start is kept.
+    /// The refinement may move the dial's rim at most this far from the start, template
+    /// pixels; further means it went to another minimum, and the start is kept. Features
+    /// crowd where the print is, so a feature fit can be several pixels off at a blank
+    /// part of the rim (8 px on a simulated view whose lower half lay in shadow).
     pub max_shift_px: f64,
 }
 
@@ -52,7 +54,7 @@ impl Default for AlignOptions {
             max_iterations: 30,
             converged_px: 0.002,
             tukey_c: 4.685,
-            max_shift_px: 4.0,
+            max_shift_px: 12.0,
         }
     }
 }
@@ -174,12 +176,23 @@ impl AlignTemplate {
         let hi = rim.iter().fold([f64::NEG_INFINITY; 2], |a, p| {
             [a[0].max(p[0]), a[1].max(p[1])]
         });
-        let (image, [x0, y0]) = crop(
+        // The region is resampled to the template's scale (image pixels per template pixel
+        // from the rim's extent), so the blur and the normalisation's squares mean the
+        // same on every image: on the images' own, coarser pixels the simulated views read
+        // worse (paper-type3: needle direction 0.12 -> 0.19 deg).
+        let zoom = ((hi[0] - lo[0]) + (hi[1] - lo[1])) / (4.0 * s);
+        let reach = reach * zoom;
+        let (region, [x0, y0]) = crop(
             image,
             [lo[0] - reach, lo[1] - reach],
             [hi[0] + reach, hi[1] + reach],
         )?;
-        let image_from_crop = Homography::translation(x0, y0);
+        let image = crate::filter::resize(&region, 1.0 / zoom);
+        let (kx, ky) = (
+            region.width() as f64 / image.width() as f64,
+            region.height() as f64 / image.height() as f64,
+        );
+        let image_from_crop = Homography::translation(x0, y0).compose(&Homography::scaling(kx, ky));
         let start = image_from_crop
             .inverse()?
             .compose(image_from_template)
@@ -250,7 +263,7 @@ fn evaluate(
             let wz = m[2][0] * p.u + m[2][1] * p.v + m[2][2];
             let x = (m[0][0] * p.u + m[0][1] * p.v + m[0][2]) / wz;
             let y = (m[1][0] * p.u + m[1][1] * p.v + m[1][2]) / wz;
-            bilinear(image, x, y).map_or(f64::NAN, |v| contrast.normalise(x, y, v))
+            sample_bilinear(image, x, y).map_or(f64::NAN, |v| contrast.normalise(x, y, v as f64))
         })
         .collect();
     if residuals.iter().filter(|r| r.is_finite()).count() < points.len() / 2 {
@@ -510,22 +523,6 @@ fn rim_motion(a: &Homography, b: &Homography) -> Option<f64> {
     Some(worst)
 }
 
-/// Bilinear sample at continuous pixel coordinates; `None` outside the pixel centres' hull.
-fn bilinear(image: &GrayF32, x: f64, y: f64) -> Option<f64> {
-    let (w, h) = (image.width() as usize, image.height() as usize);
-    let (fx, fy) = (x - 0.5, y - 0.5);
-    if !(fx >= 0.0 && fy >= 0.0 && fx < (w - 1) as f64 && fy < (h - 1) as f64) {
-        return None;
-    }
-    let (x0, y0) = (fx as usize, fy as usize);
-    let (tx, ty) = (fx - x0 as f64, fy - y0 as f64);
-    let d = image.as_raw();
-    let i = y0 * w + x0;
-    let top = d[i] as f64 * (1.0 - tx) + d[i + 1] as f64 * tx;
-    let bottom = d[i + w] as f64 * (1.0 - tx) + d[i + w + 1] as f64 * tx;
-    Some(top * (1.0 - ty) + bottom * ty)
-}
-
 /// Per grid cell of `template` blurred by `blur_px`, the pixel inside the region with the
 /// strongest gradient, if strong enough.
 fn select_points(
@@ -629,7 +626,7 @@ mod tests {
             Luma([light(
                 px,
                 py,
-                bilinear(template, p[0], p[1]).unwrap_or(0.9) as f32,
+                sample_bilinear(template, p[0], p[1]).unwrap_or(0.9),
             )])
         })
     }

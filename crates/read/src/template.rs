@@ -45,6 +45,12 @@ pub struct TemplateOptions {
     /// Feature and RANSAC settings; the template's features span `homography.orb.levels`
     /// pyramid levels.
     pub homography: HomographyOptions,
+    /// The feature homography works at this share of the template's resolution: it only
+    /// has to bring the photometric refinement within its reach, which then resamples the
+    /// image at the template's own. On 160 simulated views per paper type, against 1.0:
+    /// homography 8.5-10 -> 6-8.6 ms, mean error 0.060 / 0.007 / 0.016 -> 0.057 / 0.008 /
+    /// 0.016 divisions (0.67 left two views unread).
+    pub feature_scale: f64,
     /// The image's features are first taken on this many pyramid levels, then, if the fit
     /// fails, on all of them. The template match has brought the window to the template's
     /// scale (within its 0.8-1.2 steps) and the photometric refinement gives the
@@ -82,6 +88,7 @@ impl Default for TemplateOptions {
                 },
                 ..HomographyOptions::default()
             },
+            feature_scale: 0.8,
             first_orb_levels: 1,
             max_disagreement: 0.25,
             well_supported_inliers: 40,
@@ -101,14 +108,16 @@ pub struct PreparedTemplate {
     pub px_per_mm: f64,
     /// Dial radius in the template, pixels.
     pub dial_radius_px: f64,
-    /// Keypoints and descriptors of the template.
+    /// Keypoints and descriptors of the template at [`Self::feature_scale`] of its size.
     pub features: TemplateFeatures,
+    /// Side of the features' template over the template's side.
+    pub feature_scale: f64,
     /// The template shrunk to the NCC's working size (its dial radius
     /// [`TemplateOptions::ncc_dial_radius_px`]) and prepared at the coarse scales: the same
     /// for every view whose dial is at least that large.
     pub ncc: NccTemplate,
-    /// Where the image's features are looked for, in template pixels offset by
-    /// [`SEARCH_PAD`] of the side: the housing widened by [`SEARCH_SLACK`] of its half-side
+    /// Where the image's features are looked for, in the features' template pixels offset by
+    /// [`SEARCH_PAD`] of its side: the housing widened by [`SEARCH_SLACK`] of its half-side
     /// (the template match is a similarity; a steep view or a coarse match scale puts the
     /// housing's edge up to about a tenth off it). Outside it the image holds only
     /// surroundings, whose corners cost time and can only make false matches.
@@ -162,7 +171,11 @@ impl PreparedTemplate {
                 0
             }])
         });
-        let features = TemplateFeatures::new(&gray, Some(&mask), &options.homography);
+        let feature_gray = resize(&gray, options.feature_scale);
+        let feature_side = feature_gray.width();
+        let feature_mask = resize_mask(&mask, feature_side, feature_gray.height());
+        let features =
+            TemplateFeatures::new(&feature_gray, Some(&feature_mask), &options.homography);
         let dial_radius_px = frame.dial_radius_px(spec);
         let ncc = ncc_template(
             &gray,
@@ -170,8 +183,9 @@ impl PreparedTemplate {
             options.ncc_dial_radius_px / dial_radius_px,
             &options.ncc,
         );
-        let pad = (size as f64 * SEARCH_PAD).round() as u32;
-        let search_mask = padded_dilation(&mask, pad, SEARCH_SLACK * size as f64 / 2.0);
+        let pad = (feature_side as f64 * SEARCH_PAD).round() as u32;
+        let search_mask =
+            padded_dilation(&feature_mask, pad, SEARCH_SLACK * feature_side as f64 / 2.0);
         let c = size as f64 / 2.0;
         let face_r = dial_radius_px * ALIGN_FACE_SHARE;
         let align = AlignTemplate::new(
@@ -187,6 +201,7 @@ impl PreparedTemplate {
             px_per_mm: frame.px_per_mm,
             dial_radius_px,
             features,
+            feature_scale: feature_side as f64 / size as f64,
             ncc,
             search_mask,
             align,
@@ -310,22 +325,29 @@ pub fn rectify_by_template(
     ) else {
         return Err("template match lies outside the image".into());
     };
-    let window = resize(&window, 1.0 / scale);
-    // Window pixel p shows template pixel p - offset, search-mask pixel p - offset + pad.
-    let pad = (t_side * SEARCH_PAD).round();
+    // Image pixels per pixel of the features' template.
+    let f = template.feature_scale;
+    let feature_px = scale / f;
+    let window = resize(&window, 1.0 / feature_px);
+    // Window pixel p shows features' template pixel p - offset, search-mask pixel
+    // p - offset + pad.
+    let pad = (t_side * f * SEARCH_PAD).round();
     let mask = window_mask(
         &template.search_mask,
         [
-            pad - (origin[0] - wx0) / scale,
-            pad - (origin[1] - wy0) / scale,
+            pad - (origin[0] - wx0) / feature_px,
+            pad - (origin[1] - wy0) / feature_px,
         ],
         window.dimensions(),
     );
     let image_from_window =
-        Homography::translation(wx0, wy0).compose(&Homography::scaling(scale, scale));
+        Homography::translation(wx0, wy0).compose(&Homography::scaling(feature_px, feature_px));
+    let features_from_template = Homography::scaling(f, f);
     // The homography must agree with the match on where the dial is.
     let agrees = |fit: &HomographyFit| -> Result<(), String> {
-        let image_from_template = image_from_window.compose(&fit.image_from_template);
+        let image_from_template = image_from_window
+            .compose(&fit.image_from_template)
+            .compose(&features_from_template);
         let c = t_side / 2.0;
         let r = template.dial_radius_px;
         let mut worst: f64 = 0.0;
@@ -370,7 +392,7 @@ pub fn rectify_by_template(
         )
         .ok_or_else(|| "homography: too few feature inliers".to_string())?;
         evidence.homography_inliers = Some([fit.matches, fit.inliers]);
-        evidence.homography_rms_px = Some(fit.rms_px);
+        evidence.homography_rms_px = Some(fit.rms_px / f);
         agrees(&fit)?;
         Ok(fit)
     };
@@ -383,17 +405,18 @@ pub fn rectify_by_template(
     });
     timings.push("homography", clock.elapsed().as_secs_f64() * 1000.0);
     let fit = fit?;
-    let mut window_from_template = fit.image_from_template;
+    let mut image_from_template = image_from_window
+        .compose(&fit.image_from_template)
+        .compose(&features_from_template);
     if let Some(align) = &options.align {
         clock = std::time::Instant::now();
-        if let Some(refined) = template.align.refine(&window, &window_from_template, align) {
-            window_from_template = refined.image_from_template;
+        if let Some(refined) = template.align.refine(gray, &image_from_template, align) {
+            image_from_template = refined.image_from_template;
             evidence.align_iterations = Some(refined.iterations);
             evidence.align_rotation_sigma_deg = Some(refined.rotation_sigma_rad.to_degrees());
         }
         timings.push("align", clock.elapsed().as_secs_f64() * 1000.0);
     }
-    let image_from_template = image_from_window.compose(&window_from_template);
     Ok(FaceToImage {
         image_from_face_mm: image_from_template.compose(&template.template_from_face_mm()),
     })

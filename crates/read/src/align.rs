@@ -710,12 +710,16 @@ mod tests {
     }
 
     #[test]
-    fn a_start_too_far_off_is_refused() {
+    fn a_rotation_of_3_px_at_the_rim_converges() {
         let (size, c) = (200, 100.0);
         let template = crate::filter::gaussian_blur(&face(size), 1.5);
-        // The image turned by 5 degrees about the centre; the fit may not move the rim the
-        // 8 px that would take.
-        let a = 5f64.to_radians();
+        // The image turned by 2 degrees about the centre: the ticks (1.5 degrees wide, 9
+        // apart) 3 px from where the start puts them. This is the basin's edge for a turn:
+        // at 3 and 5 degrees the fit is refused, at 10 it can stop in a wrong minimum
+        // within the shift allowed. Feature fits are off by less in turn; their larger
+        // errors (up to 8 px on the simulated views) are in perspective, where the face's
+        // broad shapes guide the fit.
+        let a = 2f64.to_radians();
         let turn = Homography::translation(c, c)
             .compose(&Homography::from_rows([
                 [a.cos(), -a.sin(), 0.0],
@@ -723,15 +727,16 @@ mod tests {
                 [0.0, 0.0, 1.0],
             ]))
             .compose(&Homography::translation(-c, -c));
+        assert!(rim_error(&Homography::identity(), &turn, c) > 3.0);
         let image = view(&template, &turn, |_, _, v| v);
-        let refined = prepared(&template, c).refine(
-            &image,
-            &Homography::identity(),
-            &AlignOptions::default(),
-        );
+        let refined = prepared(&template, c)
+            .refine(&image, &Homography::identity(), &AlignOptions::default())
+            .expect("within the shift allowed");
+        let err = rim_error(&refined.image_from_template, &turn, c);
         assert!(
-            refined.is_none_or(|r| rim_error(&r.image_from_template, &turn, c) < 0.1),
-            "a far start must be refused or converge, not stop in between"
+            err < 0.1,
+            "rim error {err:.3} px after {} iterations",
+            refined.iterations
         );
     }
 }

@@ -122,8 +122,9 @@ pub struct PreparedTemplate {
     /// housing's edge up to about a tenth off it). Outside it the image holds only
     /// surroundings, whose corners cost time and can only make false matches.
     pub search_mask: GrayImage,
-    /// The printed face's edge pixels for the photometric refinement.
-    pub align: AlignTemplate,
+    /// The printed face's edge pixels for the photometric refinement, when the options
+    /// ask for it.
+    pub align: Option<AlignTemplate>,
 }
 
 /// Share of the dial's radius within which template pixels serve the photometric
@@ -188,13 +189,15 @@ impl PreparedTemplate {
             padded_dilation(&feature_mask, pad, SEARCH_SLACK * feature_side as f64 / 2.0);
         let c = size as f64 / 2.0;
         let face_r = dial_radius_px * ALIGN_FACE_SHARE;
-        let align = AlignTemplate::new(
-            &gray,
-            |x, y| (x - c).hypot(y - c) < face_r,
-            [c, c],
-            dial_radius_px,
-            options.align.as_ref().unwrap_or(&AlignOptions::default()),
-        );
+        let align = options.align.as_ref().map(|align| {
+            AlignTemplate::new(
+                &gray,
+                |x, y| (x - c).hypot(y - c) < face_r,
+                [c, c],
+                dial_radius_px,
+                align,
+            )
+        });
         Ok(PreparedTemplate {
             gray,
             mask,
@@ -408,9 +411,9 @@ pub fn rectify_by_template(
     let mut image_from_template = image_from_window
         .compose(&fit.image_from_template)
         .compose(&features_from_template);
-    if let Some(align) = &options.align {
+    if let (Some(align), Some(prepared)) = (&options.align, &template.align) {
         clock = std::time::Instant::now();
-        if let Some(refined) = template.align.refine(gray, &image_from_template, align) {
+        if let Some(refined) = prepared.refine(gray, &image_from_template, align) {
             image_from_template = refined.image_from_template;
             evidence.align_iterations = Some(refined.iterations);
             evidence.align_rotation_sigma_deg = Some(refined.rotation_sigma_rad.to_degrees());

@@ -80,6 +80,17 @@ pub struct TrainDetectorArgs {
     /// zoomed-in steps).
     #[arg(long, default_value_t = 0.2)]
     pub fill_chance: f32,
+    /// Largest share of the crop's side a filled gauge takes (above 1 its rim is cut, as in
+    /// tight close-up crops).
+    #[arg(long, default_value_t = 1.08)]
+    pub fill_max: f32,
+    /// Chance that a crop is seen through a lower resolution (shrunk 1.5-4.5 times and
+    /// enlarged again, as a small camera crop letterboxed up to the input).
+    #[arg(long, default_value_t = 0.25)]
+    pub soften_chance: f32,
+    /// Chance that a crop is JPEG-compressed (quality 20-85).
+    #[arg(long, default_value_t = 0.3)]
+    pub jpeg_chance: f32,
     /// Adam's learning rate.
     #[arg(long, default_value_t = 1e-3)]
     pub lr: f64,

@@ -117,6 +117,16 @@ pub struct AugmentOptions {
     /// Chance that a large gauge is instead scaled to fill most of the crop (45-98 % of its
     /// side), as in the servo's last, zoomed-in steps and in close-up photos.
     pub fill_chance: f32,
+    /// Largest share of the crop's side a filled gauge may take; above 1 its rim is cut by
+    /// the crop's edges, as in tight close-up crops.
+    pub fill_max: f32,
+    /// Chance that a crop is seen through a lower resolution (shrunk 1.5-4.5 times and
+    /// blown up again): a small camera crop letterboxed up to the network's input, or a
+    /// defocused view.
+    pub soften_chance: f32,
+    /// Chance that a crop is JPEG-compressed (quality 20-85), at the lower resolution when
+    /// it is softened, as a camera compresses before anything enlarges the picture.
+    pub jpeg_chance: f32,
 }
 
 impl Default for AugmentOptions {
@@ -127,6 +137,9 @@ impl Default for AugmentOptions {
             scale_range: [0.55, 1.9],
             gauge_crop_chance: 0.75,
             fill_chance: 0.2,
+            fill_max: 1.08,
+            soften_chance: 0.25,
+            jpeg_chance: 0.3,
         }
     }
 }
@@ -158,7 +171,7 @@ pub fn augment(example: &Example, options: &AugmentOptions, rng: &mut Rng) -> Au
     let fill = (!large.is_empty() && rng.unitf() < options.fill_chance)
         .then(|| large[rng.below(large.len())]);
     let scale = match fill {
-        Some(b) => rng.rangef(0.45, 0.98) * side as f32 / b.bbox.w.max(b.bbox.h),
+        Some(b) => rng.rangef(0.45, options.fill_max) * side as f32 / b.bbox.w.max(b.bbox.h),
         None => base * rng.rangef(lo.ln(), hi.ln()).exp(),
     };
     let (sw, sh) = (
@@ -170,10 +183,17 @@ pub fn augment(example: &Example, options: &AugmentOptions, rng: &mut Rng) -> Au
     let (ox, oy) = if let Some(b) = fill {
         let [cx, cy] = b.bbox.center();
         let (bw, bh) = (b.bbox.w * scale, b.bbox.h * scale);
-        (
-            cx * scale - bw / 2.0 - rng.rangef(0.0, (side as f32 - bw).max(0.0)),
-            cy * scale - bh / 2.0 - rng.rangef(0.0, (side as f32 - bh).max(0.0)),
-        )
+        // Anywhere inside the crop; a gauge larger than the crop is cut on random sides.
+        let mut origin = |centre: f32, extent: f32| {
+            let slack = side as f32 - extent;
+            let left = centre * scale - extent / 2.0;
+            if slack >= 0.0 {
+                left - rng.rangef(0.0, slack)
+            } else {
+                left + rng.rangef(0.0, -slack)
+            }
+        };
+        (origin(cx, bw), origin(cy, bh))
     } else if !positives.is_empty() && rng.unitf() < options.gauge_crop_chance {
         let b = positives[rng.below(positives.len())];
         let [cx, cy] = b.bbox.center();
@@ -210,6 +230,7 @@ pub fn augment(example: &Example, options: &AugmentOptions, rng: &mut Rng) -> Au
         }
     }
     recolour(&mut values, side * side, rng);
+    degrade(&mut values, side, options, rng);
     let boxes = example
         .boxes
         .iter()
@@ -285,6 +306,56 @@ fn recolour(values: &mut [f32], plane: usize, rng: &mut Rng) {
     }
 }
 
+/// Resolution and compression losses of real cameras: with some chance the crop is shrunk
+/// and enlarged again (bilinear), and JPEG-compressed, at the shrunk size when shrunk.
+fn degrade(values: &mut [f32], side: usize, options: &AugmentOptions, rng: &mut Rng) {
+    let soften = rng.unitf() < options.soften_chance;
+    let jpeg = rng.unitf() < options.jpeg_chance;
+    if !soften && !jpeg {
+        return;
+    }
+    let plane = side * side;
+    let mut image = RgbImage::from_fn(side as u32, side as u32, |x, y| {
+        let i = y as usize * side + x as usize;
+        image::Rgb(
+            [0, 1, 2].map(|c| (values[c * plane + i] * 255.0).round().clamp(0.0, 255.0) as u8),
+        )
+    });
+    let small_side = if soften {
+        let factor = rng.rangef(1.5f32.ln(), 4.5f32.ln()).exp();
+        ((side as f32 / factor).round() as u32).max(8)
+    } else {
+        side as u32
+    };
+    if soften {
+        let reduced = resize_area(&image, small_side as usize, small_side as usize);
+        image = RgbImage::from_fn(small_side, small_side, |x, y| {
+            let i = (y * small_side + x) as usize * 3;
+            image::Rgb([0, 1, 2].map(|c| (reduced[i + c] * 255.0).round().clamp(0.0, 255.0) as u8))
+        });
+    }
+    if jpeg {
+        let quality = rng.rangef(20.0, 85.0).round() as u8;
+        let mut bytes = Vec::new();
+        let encoded = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut bytes, quality)
+            .encode_image(&image)
+            .is_ok();
+        if let Some(decoded) = encoded
+            .then(|| image::load_from_memory_with_format(&bytes, image::ImageFormat::Jpeg).ok())
+            .flatten()
+        {
+            image = decoded.to_rgb8();
+        }
+    }
+    // Enlarged (or copied) back with the letterbox's own filter, as at inference.
+    let back = resize_area(&image, side, side);
+    for i in 0..plane {
+        for c in 0..3 {
+            values[c * plane + i] = back[i * 3 + c];
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -328,6 +399,50 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn softened_crops_lose_fine_detail() {
+        // A one-pixel checkerboard: shrinking averages it to grey.
+        let side = 64;
+        let plane = side * side;
+        let board: Vec<f32> = (0..3 * plane)
+            .map(|i| ((i % side + (i / side) % side) % 2) as f32)
+            .collect();
+        let detail = |v: &[f32]| {
+            v[..plane]
+                .windows(2)
+                .map(|w| (w[1] - w[0]).abs())
+                .sum::<f32>()
+                / plane as f32
+        };
+        let options = AugmentOptions {
+            soften_chance: 1.0,
+            jpeg_chance: 0.0,
+            ..AugmentOptions::default()
+        };
+        let mut values = board.clone();
+        degrade(&mut values, side, &options, &mut Rng::new(3));
+        assert!(detail(&board) > 0.9);
+        assert!(detail(&values) < 0.2, "{}", detail(&values));
+        // JPEG alone keeps the picture: a smooth ramp comes back within a few levels.
+        let ramp: Vec<f32> = (0..3 * plane)
+            .map(|i| (i % side) as f32 / side as f32)
+            .collect();
+        let options = AugmentOptions {
+            soften_chance: 0.0,
+            jpeg_chance: 1.0,
+            ..AugmentOptions::default()
+        };
+        let mut values = ramp.clone();
+        degrade(&mut values, side, &options, &mut Rng::new(4));
+        let worst = ramp
+            .iter()
+            .zip(&values)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        assert!(worst < 0.06, "{worst}");
+        assert!(values != ramp, "the crop was not compressed at all");
     }
 
     #[test]

@@ -16,6 +16,9 @@ pub fn run(args: &TrainDetectorArgs) -> anyhow::Result<()> {
         augment: AugmentOptions {
             input_px: args.input,
             fill_chance: args.fill_chance,
+            fill_max: args.fill_max,
+            soften_chance: args.soften_chance,
+            jpeg_chance: args.jpeg_chance,
             ..AugmentOptions::default()
         },
         learning_rate: args.lr,

@@ -437,31 +437,47 @@ impl LocalContrast {
         let (w, h) = (image.width() as usize, image.height() as usize);
         let b = CONTRAST_BLOCK_PX;
         let (columns, rows) = (w.div_ceil(b).max(2), h.div_ceil(b).max(2));
-        // Per block: pixel count, sum and sum of squares.
+        // Per block: pixel count, sum and sum of squares, summed along each row of pixels
+        // first (in single precision: a block row holds three values).
         let mut blocks = vec![[0.0f64; 3]; columns * rows];
         for (y, row) in image.as_raw().chunks_exact(w.max(1)).enumerate() {
             let block_row = &mut blocks[(y / b) * columns..][..columns];
             for (chunk, block) in row.chunks(b).zip(block_row.iter_mut()) {
-                let (s, q) = chunk
-                    .iter()
-                    .fold((0.0f32, 0.0f32), |(s, q), &v| (s + v, q + v * v));
+                let (mut s, mut q) = (0.0f32, 0.0f32);
+                for &v in chunk {
+                    s += v;
+                    q += v * v;
+                }
                 block[0] += chunk.len() as f64;
                 block[1] += s as f64;
                 block[2] += q as f64;
             }
         }
-        let floor = (options.min_deviation as f64).powi(2);
-        let reach = (CONTRAST_SPAN / 2) as isize;
-        let mut nodes = Vec::with_capacity(columns * rows);
-        for j in 0..rows as isize {
-            for i in 0..columns as isize {
-                let mut acc = [0.0f64; 3];
-                for bj in (j - reach).max(0)..(j + reach + 1).min(rows as isize) {
-                    for bi in (i - reach).max(0)..(i + reach + 1).min(columns as isize) {
-                        let block = blocks[bj as usize * columns + bi as usize];
-                        acc.iter_mut().zip(block).for_each(|(a, v)| *a += v);
-                    }
+        // Each node's square of blocks from a summed-area table over the blocks: four
+        // look-ups instead of a sum over the square.
+        let stride = columns + 1;
+        let mut table = vec![[0.0f64; 3]; stride * (rows + 1)];
+        for j in 0..rows {
+            let mut run = [0.0f64; 3];
+            for i in 0..columns {
+                let block = blocks[j * columns + i];
+                let above = table[j * stride + i + 1];
+                for c in 0..3 {
+                    run[c] += block[c];
+                    table[(j + 1) * stride + i + 1][c] = above[c] + run[c];
                 }
+            }
+        }
+        let floor = (options.min_deviation as f64).powi(2);
+        let reach = CONTRAST_SPAN / 2;
+        let mut nodes = Vec::with_capacity(columns * rows);
+        for j in 0..rows {
+            let (j0, j1) = (j.saturating_sub(reach), (j + reach + 1).min(rows));
+            for i in 0..columns {
+                let (i0, i1) = (i.saturating_sub(reach), (i + reach + 1).min(columns));
+                let at = |i: usize, j: usize| table[j * stride + i];
+                let (a, bb, c, d) = (at(i1, j1), at(i0, j1), at(i1, j0), at(i0, j0));
+                let acc: [f64; 3] = std::array::from_fn(|k| a[k] - bb[k] - c[k] + d[k]);
                 let n = acc[0].max(1.0);
                 let (mean, mean_sq) = (acc[1] / n, acc[2] / n);
                 nodes.push([mean, 1.0 / (mean_sq - mean * mean).max(floor).sqrt()]);
@@ -656,6 +672,38 @@ mod tests {
             c,
             &options,
         )
+    }
+
+    #[test]
+    fn local_contrast_matches_its_direct_sums() {
+        // Odd sizes, so the last blocks are partial.
+        let image: GrayF32 = ImageBuffer::from_fn(47, 31, |x, y| {
+            Luma([((x * 7 + y * 13) % 17) as f32 / 17.0 + (x as f32 * 0.05).sin()])
+        });
+        let options = AlignOptions::default();
+        let contrast = LocalContrast::new(&image, &options);
+        let b = CONTRAST_BLOCK_PX;
+        let reach = (CONTRAST_SPAN / 2 * b) as i64;
+        let floor = (options.min_deviation as f64).powi(2);
+        for j in 0..contrast.rows {
+            for i in 0..contrast.columns {
+                // The node's square: its block and `reach` pixels of blocks on each side.
+                let (x0, y0) = ((i * b) as i64 - reach, (j * b) as i64 - reach);
+                let (x1, y1) = (x0 + (CONTRAST_SPAN * b) as i64, y0 + (CONTRAST_SPAN * b) as i64);
+                let (mut n, mut s, mut q) = (0.0, 0.0, 0.0);
+                for y in y0.max(0)..y1.min(31) {
+                    for x in x0.max(0)..x1.min(47) {
+                        let v = image.get_pixel(x as u32, y as u32)[0] as f64;
+                        (n, s, q) = (n + 1.0, s + v, q + v * v);
+                    }
+                }
+                let mean = s / n;
+                let inv_dev = 1.0 / (q / n - mean * mean).max(floor).sqrt();
+                let node = contrast.nodes[j * contrast.columns + i];
+                assert!((node[0] - mean).abs() < 1e-5, "node {i},{j}");
+                assert!((node[1] - inv_dev).abs() < 1e-4 * inv_dev, "node {i},{j}");
+            }
+        }
     }
 
     #[test]

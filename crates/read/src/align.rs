@@ -689,7 +689,10 @@ mod tests {
             for i in 0..contrast.columns {
                 // The node's square: its block and `reach` pixels of blocks on each side.
                 let (x0, y0) = ((i * b) as i64 - reach, (j * b) as i64 - reach);
-                let (x1, y1) = (x0 + (CONTRAST_SPAN * b) as i64, y0 + (CONTRAST_SPAN * b) as i64);
+                let (x1, y1) = (
+                    x0 + (CONTRAST_SPAN * b) as i64,
+                    y0 + (CONTRAST_SPAN * b) as i64,
+                );
                 let (mut n, mut s, mut q) = (0.0, 0.0, 0.0);
                 for y in y0.max(0)..y1.min(31) {
                     for x in x0.max(0)..x1.min(47) {

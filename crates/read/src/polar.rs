@@ -75,12 +75,17 @@ pub fn sample_polar(
     columns: usize,
     radii_mm: &[f64],
 ) -> PolarImage {
+    // Every row shares the columns' directions: their sines and cosines once.
+    let directions: Vec<(f64, f64)> = (0..columns)
+        .map(|c| (start_deg + c as f64 * step_deg).to_radians().sin_cos())
+        .collect();
+    let h = &map.image_from_face_mm;
     let mut samples = Vec::with_capacity(columns * radii_mm.len());
     for &r in radii_mm {
-        for c in 0..columns {
-            let angle = start_deg + c as f64 * step_deg;
-            samples.push(map.pixel(angle, r).and_then(|p| bilinear_rgb(image, p)));
-        }
+        samples.extend(directions.iter().map(|&(sin, cos)| {
+            h.apply([r * sin, -r * cos])
+                .and_then(|p| bilinear_rgb(image, p))
+        }));
     }
     PolarImage {
         start_deg,
@@ -99,20 +104,22 @@ pub fn bilinear_rgb(image: &RgbImage, p: [f64; 2]) -> Option<[f32; 3]> {
     if !(fx >= 0.0 && fy >= 0.0 && fx <= (w - 1) as f64 && fy <= (h - 1) as f64) {
         return None;
     }
-    let x0 = (fx as u32).min(w.saturating_sub(2));
-    let y0 = (fy as u32).min(h.saturating_sub(2));
+    let x0 = (fx as usize).min((w as usize).saturating_sub(2));
+    let y0 = (fy as usize).min((h as usize).saturating_sub(2));
     let tx = (fx - x0 as f64) as f32;
     let ty = (fy - y0 as f64) as f32;
-    let px = |x: u32, y: u32| image.get_pixel(x.min(w - 1), y.min(h - 1)).0;
-    let (a, b, c, d) = (
-        px(x0, y0),
-        px(x0 + 1, y0),
-        px(x0, y0 + 1),
-        px(x0 + 1, y0 + 1),
-    );
+    // Straight from the raw buffer (an image one pixel wide or high repeats its edge).
+    let (w, h) = (w as usize, h as usize);
+    let raw = image.as_raw();
+    let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+    let at = |x: usize, y: usize| {
+        let i = (y * w + x) * 3;
+        [raw[i] as f32, raw[i + 1] as f32, raw[i + 2] as f32]
+    };
+    let (a, b, c, d) = (at(x0, y0), at(x1, y0), at(x0, y1), at(x1, y1));
     Some(std::array::from_fn(|i| {
-        let top = a[i] as f32 * (1.0 - tx) + b[i] as f32 * tx;
-        let bottom = c[i] as f32 * (1.0 - tx) + d[i] as f32 * tx;
+        let top = a[i] * (1.0 - tx) + b[i] * tx;
+        let bottom = c[i] * (1.0 - tx) + d[i] * tx;
         (top * (1.0 - ty) + bottom * ty) / 255.0
     }))
 }

@@ -55,6 +55,7 @@
 
 use image::GrayImage;
 use rayon::prelude::*;
+use std::sync::OnceLock;
 
 use crate::filter::{resize_to, resized_len, weights_from_mask};
 use crate::gray::GrayF32;
@@ -657,6 +658,10 @@ pub struct NccTemplate {
     coarse: Vec<PreparedTemplate>,
     /// The scales `coarse` was made for.
     scales: Vec<f64>,
+    /// Per coarse scale, the finer scales around it, made the first time a search needs
+    /// them (with the factors they were made for): resizing them for every image took as
+    /// long as a tenth of the reading.
+    finer: Vec<OnceLock<(Vec<f64>, Vec<PreparedTemplate>)>>,
 }
 
 impl NccTemplate {
@@ -685,6 +690,7 @@ impl NccTemplate {
             weights,
             coarse,
             scales: options.scales.clone(),
+            finer: options.scales.iter().map(|_| OnceLock::new()).collect(),
         }
     }
 
@@ -710,13 +716,14 @@ fn find_prepared(
     let sums = SearchSums::new(search);
     let stride = options.coarse_stride_px.max(1);
     // Coarse: every scale at the coarse stride.
-    let coarse: Vec<(&PreparedTemplate, ScoreMap)> = prepared
+    let coarse: Vec<(usize, &PreparedTemplate, ScoreMap)> = prepared
         .coarse
         .iter()
-        .filter(|t| fits(t, search))
-        .map(|t| {
+        .enumerate()
+        .filter(|(_, t)| fits(t, search))
+        .map(|(k, t)| {
             let map = sums.map(t, stride);
-            (t, map)
+            (k, t, map)
         })
         .collect();
     // Refine every scale's coarse best at stride 1 (a coarse grid can favour the wrong
@@ -726,21 +733,32 @@ fn find_prepared(
     let (mut k_best, mut x, mut y, mut score) = coarse
         .iter()
         .enumerate()
-        .filter_map(|(k, (t, map))| {
+        .filter_map(|(k, (_, t, map))| {
             let (i, j, _) = map.argmax()?;
             let start = [(i * stride) as i64, (j * stride) as i64];
             let (x, y, s) = refine_near(&sums, t, start, radius)?;
             Some((k, x, y, s))
         })
         .reduce(|a, b| if b.3 > a.3 { b } else { a })?;
-    let best_t = &coarse[k_best].0;
-    let best_scale = template_scale(best_t, template);
-    let finer: Vec<PreparedTemplate> = options
-        .refine_scale_factors
-        .iter()
-        .map(|f| scaled_template(template, weights, best_scale * f))
-        .filter(|f| fits(f, search))
-        .collect();
+    let (best_index, best_t) = (coarse[k_best].0, coarse[k_best].1);
+    let made_finer = || {
+        let best_scale = template_scale(best_t, template);
+        options
+            .refine_scale_factors
+            .iter()
+            .map(|f| scaled_template(template, weights, best_scale * f))
+            .collect::<Vec<_>>()
+    };
+    let cached = prepared.finer[best_index]
+        .get_or_init(|| (options.refine_scale_factors.clone(), made_finer()));
+    let fresh;
+    let finer_all: &[PreparedTemplate] = if cached.0 == options.refine_scale_factors {
+        &cached.1
+    } else {
+        fresh = made_finer();
+        &fresh
+    };
+    let finer: Vec<&PreparedTemplate> = finer_all.iter().filter(|f| fits(f, search)).collect();
     let (x1, y1, w1, h1) = (
         x as i64,
         y as i64,
@@ -760,9 +778,9 @@ fn find_prepared(
         }
     }
     let t = if k_best < coarse.len() {
-        coarse[k_best].0
+        coarse[k_best].1
     } else {
-        &finer[k_best - coarse.len()]
+        finer[k_best - coarse.len()]
     };
 
     // Sub-pixel peak from the 3 x 3 stride-1 scores (where all of them exist).
@@ -786,7 +804,7 @@ fn find_prepared(
     let center = [x as f64 + half_w, y as f64 + half_h];
     let second_best = coarse
         .iter()
-        .flat_map(|(ct, map)| {
+        .flat_map(|(_, ct, map)| {
             let (cw, ch) = (ct.width as f64 / 2.0, ct.height as f64 / 2.0);
             (0..map.rows).flat_map(move |j| {
                 (0..map.columns).map(move |i| {

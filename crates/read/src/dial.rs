@@ -196,7 +196,11 @@ fn edge_points(image: &GrayF32, options: &CircleOptions) -> Vec<Edge> {
     let blurred = gaussian_blur(image, options.blur_sigma_px);
     let g = sobel(&blurred);
     let (dx, dy) = (g.dx.as_raw(), g.dy.as_raw());
-    let magnitude: Vec<f32> = dx.iter().zip(dy).map(|(a, b)| a.hypot(*b)).collect();
+    let magnitude: Vec<f32> = dx
+        .iter()
+        .zip(dy)
+        .map(|(a, b)| (a * a + b * b).sqrt())
+        .collect();
     let threshold = quantile(&magnitude, options.edge_threshold).max(options.min_edge_magnitude);
     // Bilinear magnitude at pixel-index coordinates (inside the image by construction).
     let mag_at = |fx: f64, fy: f64| -> f64 {
@@ -381,7 +385,9 @@ fn candidate_radii(edges: &[Edge], center: [f64; 2], options: &CircleOptions) ->
     let mut hist = [vec![0.0f64; bins], vec![0.0f64; bins]];
     for e in edges {
         let (ux, uy) = (e.x - center[0], e.y - center[1]);
-        let rho = ux.hypot(uy);
+        // A square root, not `hypot`: per edge and centre, and libm's `hypot` costs
+        // several times as much for a guard against overflow these pixel sizes never need.
+        let rho = (ux * ux + uy * uy).sqrt();
         if rho < r_lo - 2.0 || rho > r_hi + 2.0 || rho < 1.0 {
             continue;
         }
@@ -444,7 +450,8 @@ fn candidate_radii(edges: &[Edge], center: [f64; 2], options: &CircleOptions) ->
 /// distance from the centre.
 fn radial_distance(e: &Edge, center: [f64; 2], brighter_inside: bool) -> Option<f64> {
     let (ux, uy) = (e.x - center[0], e.y - center[1]);
-    let rho = ux.hypot(uy);
+    // Per edge, candidate and iteration: a plain square root (see `candidate_radii`).
+    let rho = (ux * ux + uy * uy).sqrt();
     if rho < 1.0 {
         return None;
     }
@@ -465,7 +472,7 @@ fn fit_circle_weighted(
         let mut jte = Vector3::<f64>::zeros();
         for &(p, wgt) in points {
             let (dx, dy) = (p[0] - c[0], p[1] - c[1]);
-            let d = dx.hypot(dy);
+            let d = (dx * dx + dy * dy).sqrt();
             if d < 1e-9 {
                 continue;
             }

@@ -91,6 +91,10 @@ pub struct TrainDetectorArgs {
     /// Chance that a crop is JPEG-compressed (quality 20-85).
     #[arg(long, default_value_t = 0.3)]
     pub jpeg_chance: f32,
+    /// A type-head stage on trained weights (--init or --resume): only the output layers'
+    /// class rows learn, so the boxes and objectness stay exactly as they were.
+    #[arg(long)]
+    pub type_head_only: bool,
     /// Adam's learning rate.
     #[arg(long, default_value_t = 1e-3)]
     pub lr: f64,

@@ -134,6 +134,17 @@ impl YoloTinyDw {
         (coarse, fine)
     }
 
+    /// The network for a type-head stage: everything frozen (batch norm on its running
+    /// statistics) except the two output convolutions. Trained on the class term alone,
+    /// only their class rows receive a gradient, so the boxes and objectness stay exactly
+    /// as they were while the types are learnt.
+    pub fn with_only_outputs_trainable(self) -> Self {
+        let mut net = self.freeze();
+        net.h13_out = net.h13_out.set_require_grad(true);
+        net.h26_out = net.h26_out.set_require_grad(true);
+        net
+    }
+
     /// Every tensor, named as `gaugebot_detect::arch` says.
     pub fn to_weights(&self, classes: &[String], anchors_px: &[[f32; 2]]) -> DetectorWeights {
         let mut tensors = std::collections::BTreeMap::new();
@@ -288,6 +299,76 @@ mod tests {
             }
         }
         w
+    }
+
+    #[test]
+    fn a_type_head_step_moves_the_class_outputs_only() {
+        use crate::data::LabelledBox;
+        use crate::loss::{build_targets, scale_loss};
+        use burn::optim::{AdamConfig, GradientsParams};
+        use gaugebot_detect::arch::STRIDES;
+        use gaugebot_detect::boxes::BoxPx;
+
+        let device = Device::flex().autodiff();
+        let w = trained_looking_weights(&device);
+        let net = YoloTinyDw::from_weights(&w, &device)
+            .unwrap()
+            .with_only_outputs_trainable();
+        let side = 64;
+        let values: Vec<f32> = (0..3 * side * side)
+            .map(|i| ((i * 7919) % 1000) as f32 / 1000.0)
+            .collect();
+        let input =
+            || Tensor::<4>::from_data(TensorData::new(values.clone(), [1, 3, side, side]), &device);
+        let (coarse, fine) = net.forward(input());
+        let before = [tensor_of(&coarse).values, tensor_of(&fine).values];
+        let boxes = vec![vec![LabelledBox {
+            bbox: BoxPx::from_center(30.0, 34.0, 20.0, 20.0),
+            class: Some(2),
+        }]];
+        let raw = [before[0].clone(), before[1].clone()];
+        let sides = [
+            (side / STRIDES[0], side / STRIDES[0]),
+            (side / STRIDES[1], side / STRIDES[1]),
+        ];
+        let targets = build_targets(
+            &boxes,
+            [&raw[0], &raw[1]],
+            sides,
+            &w.anchors_px,
+            3,
+            [side, side],
+        );
+        let loss =
+            scale_loss(coarse, &targets[0], 3).classes + scale_loss(fine, &targets[1], 3).classes;
+        let grads = GradientsParams::from_grads(loss.backward(), &net);
+        let mut optimizer = AdamConfig::new().init();
+        let net = optimizer.step(1e-2, net, grads);
+        let (coarse, fine) = net.forward(input());
+        let after = [tensor_of(&coarse).values, tensor_of(&fine).values];
+        let vpa = gaugebot_detect::arch::values_per_anchor(3);
+        let mut class_moved = 0.0f32;
+        for s in 0..2 {
+            let cells = sides[s].0 * sides[s].1;
+            for (i, (a, b)) in before[s].iter().zip(&after[s]).enumerate() {
+                if (i / cells) % vpa < 5 {
+                    assert_eq!(a, b, "scale {s}: box or objectness value {i} moved");
+                } else {
+                    class_moved = class_moved.max((a - b).abs());
+                }
+            }
+        }
+        assert!(
+            class_moved > 1e-3,
+            "the class outputs did not learn ({class_moved})"
+        );
+        // The frozen layers are untouched.
+        let back = net.to_weights(&w.classes, &w.anchors_px);
+        for (name, t) in &back.tensors {
+            if !name.contains(".out.") {
+                assert_eq!(t, &w.tensors[name], "{name} moved");
+            }
+        }
     }
 
     #[test]

@@ -50,6 +50,10 @@ pub struct TrainConfig {
     pub resume: bool,
     /// Start from these weights (a new stage, e.g. larger crops) instead of from scratch.
     pub init_from: Option<PathBuf>,
+    /// A type-head stage: only the output convolutions learn, from the class term alone
+    /// and without weight decay, so boxes and objectness stay exactly as they were
+    /// ([`YoloTinyDw::with_only_outputs_trainable`]).
+    pub type_head_only: bool,
 }
 
 /// Where the cosine decay ends, as a fraction of the learning rate.
@@ -180,10 +184,14 @@ pub fn train(
             source,
         })?;
     }
+    if config.type_head_only {
+        model = model.with_only_outputs_trainable();
+    }
     // Adam's moments start afresh on resumption (only the weights are checkpointed); the
-    // warm-up below smooths that restart.
+    // warm-up below smooths that restart. A type-head stage has no weight decay: it would
+    // shrink the box and objectness rows of the output layers it must leave alone.
     let mut optimizer = AdamConfig::new()
-        .with_weight_decay(Some(WeightDecayConfig::new(5e-4)))
+        .with_weight_decay((!config.type_head_only).then(|| WeightDecayConfig::new(5e-4)))
         .init();
     let side = config.augment.input_px;
     let mut last_checkpoint = Instant::now();
@@ -244,7 +252,11 @@ pub fn train(
             scalar(&t0.objectness, &t1.objectness),
             scalar(&t0.classes, &t1.classes),
         );
-        let loss = t0.total() + t1.total();
+        let loss = if config.type_head_only {
+            t0.classes.clone() + t1.classes.clone()
+        } else {
+            t0.total() + t1.total()
+        };
         let grads = GradientsParams::from_grads(loss.backward(), &model);
         let rate = config.learning_rate * rate_factor(step, start, config);
         model = optimizer.step(rate, model, grads);
@@ -339,6 +351,7 @@ mod tests {
             checkpoint_every_secs: 60.0,
             resume: false,
             init_from: None,
+            type_head_only: false,
         }
     }
 

@@ -28,7 +28,13 @@ pub fn run(args: &TrainDetectorArgs) -> anyhow::Result<()> {
         checkpoint_every_secs: args.checkpoint_minutes * 60.0,
         resume: args.resume,
         init_from: args.init.clone(),
+        type_head_only: args.type_head_only,
     };
+    if args.type_head_only && args.init.is_none() && !args.resume {
+        anyhow::bail!(
+            "--type-head-only trains the types of a trained detector: give --init WEIGHTS or --resume"
+        );
+    }
     if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent)?;
     }

@@ -280,7 +280,8 @@ pub struct AxisFit {
 
 /// Fits the pointer's axis by weighted least squares to the samples within `half_width_mm`
 /// of the ray at `angle_deg` whose likeness exceeds `min_likeness` and whose depth
-/// ([`depths`]) exceeds half the deepest of their row in the strip. The window is a strip of
+/// ([`depths`]) exceeds half the deepest of their row in the strip, in the unbroken run of
+/// such samples around that deepest one. The window is a strip of
 /// constant width, not an angular wedge, so a feature running parallel to the pointer (its
 /// shadow) enters it equally at every radius and cannot turn the fit. The principal axis
 /// of those samples is then refined through their rows (`refine_by_rows`).
@@ -299,12 +300,14 @@ pub fn fit_axis(
     let mut pts: Vec<(f64, f64, f64, usize)> = Vec::new();
     // The columns within a quarter turn of the ray, with the sine of their angle from it:
     // the same for every row, so the strip's test per row is one multiplication.
-    let ahead: Vec<(usize, f64)> = (0..cols)
+    let mut ahead: Vec<(usize, f64)> = (0..cols)
         .filter_map(|c| {
             let d = wrap_deg(polar.angle_deg(c as f64) - angle_deg).to_radians();
             (d.abs() <= std::f64::consts::FRAC_PI_2).then_some((c, d.sin()))
         })
         .collect();
+    // In order across the ray (the columns wrap at 0 degrees).
+    ahead.sort_by(|a, b| a.1.total_cmp(&b.1));
     let mut strip: Vec<usize> = Vec::with_capacity(ahead.len());
     for (r_idx, &r) in polar.radii_mm.iter().enumerate() {
         let like = &likeness[r_idx * cols..][..cols];
@@ -320,7 +323,25 @@ pub fn fit_axis(
         // at half its contrast): a pointer's shadow, fainter than the pointer and beside
         // it, is left out instead of pulling the axis its way.
         let row_max = strip.iter().map(|&c| row[c]).fold(0.0f32, f32::max);
-        for &c in &strip {
+        // Only the run of samples around the deepest that stands above the half: a shadow
+        // or a tick beside the pointer, even one as deep, is another run and stays out (160
+        // simulated views per type: mean error 0.059 / 0.008 / 0.016 -> 0.057 / 0.007 /
+        // 0.015 divisions, type 3's p95 0.069 -> 0.055).
+        let Some(deepest) =
+            (0..strip.len()).max_by(|&a, &b| row[strip[a]].total_cmp(&row[strip[b]]))
+        else {
+            continue;
+        };
+        let half = 0.5 * row_max;
+        let mut lo = deepest;
+        while lo > 0 && row[strip[lo - 1]] > half {
+            lo -= 1;
+        }
+        let mut hi = deepest + 1;
+        while hi < strip.len() && row[strip[hi]] > half {
+            hi += 1;
+        }
+        for &c in &strip[lo..hi] {
             if like[c] < min_likeness {
                 continue;
             }
@@ -652,6 +673,20 @@ mod tests {
                     "{angle}, shadow {shadow}: axis off by {err:.3} deg"
                 );
             }
+        }
+    }
+
+    #[test]
+    fn a_deep_shadow_apart_from_the_needle_does_not_turn_its_axis() {
+        // A sharp shadow under direct sun, above half the needle's contrast: it stands
+        // above the depth cut, but a strip of face separates it from the needle.
+        for (angle, coarse_off) in [(10.0, 0.4), (130.0, -0.4), (250.0, 0.3)] {
+            let polar = needle_with_shadow(angle, 0.75);
+            let like = likeness(&polar, PointerContrast::Dark, 6.0);
+            let depth = depths(&polar, PointerContrast::Dark, 6.0);
+            let fit = fit_axis(&polar, &like, &depth, angle + coarse_off, 1.0, 0.3).unwrap();
+            let err = wrap_deg(fit.angle_deg - angle).abs();
+            assert!(err < 0.05, "{angle}: axis off by {err:.3} deg");
         }
     }
 

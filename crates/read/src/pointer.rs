@@ -322,7 +322,6 @@ pub fn fit_axis(
         // Each row counts what stands above half its deepest sample (the pointer's width
         // at half its contrast): a pointer's shadow, fainter than the pointer and beside
         // it, is left out instead of pulling the axis its way.
-        let row_max = strip.iter().map(|&c| row[c]).fold(0.0f32, f32::max);
         // Only the run of samples around the deepest that stands above the half: a shadow
         // or a tick beside the pointer, even one as deep, is another run and stays out (160
         // simulated views per type: mean error 0.059 / 0.008 / 0.016 -> 0.057 / 0.007 /
@@ -332,7 +331,7 @@ pub fn fit_axis(
         else {
             continue;
         };
-        let half = 0.5 * row_max;
+        let half = 0.5 * row[strip[deepest]].max(0.0);
         let mut lo = deepest;
         while lo > 0 && row[strip[lo - 1]] > half {
             lo -= 1;
@@ -346,14 +345,14 @@ pub fn fit_axis(
                 continue;
             }
             let w = row[c];
-            if w <= 0.5 * row_max {
+            if w <= half {
                 continue;
             }
             let a = polar.angle_deg(c as f64);
             let ar = a.to_radians();
             let (x, y) = (r * ar.sin(), -r * ar.cos());
             // Weighted by the depth beyond the half: the edges, half covered, count little.
-            let w = (w - 0.5 * row_max) as f64;
+            let w = (w - half) as f64;
             sw += w;
             sx += w * x;
             sy += w * y;

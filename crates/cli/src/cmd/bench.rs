@@ -65,7 +65,10 @@ struct Report {
     sim: Vec<SimCell>,
     real_dials: Option<RealDials>,
     real_psi: Vec<RealPsi>,
+    /// Median times over the simulated zoomed views (768 x 432), which the 10 ms goal is for.
     timings: Vec<StageTime>,
+    /// Median times over the real dial crops (92-215 px, a different and smaller task).
+    timings_real_dials: Vec<StageTime>,
 }
 
 /// Runs the benchmark on one core and prints the table (or JSON).
@@ -74,12 +77,16 @@ pub fn read(args: &BenchReadArgs) -> anyhow::Result<()> {
         .num_threads(1)
         .build()
         .context("cannot start the benchmark's thread pool")?;
-    let mut all_timings: Vec<Reading> = Vec::new();
+    // Kept apart: the small real crops read in a third of a zoomed view's time, and mixed
+    // in they would pull the median below what a zoomed view takes.
+    let mut sim_timings: Vec<Reading> = Vec::new();
+    let mut dial_timings: Vec<Reading> = Vec::new();
     let mut report = Report {
         sim: Vec::new(),
         real_dials: None,
         real_psi: Vec::new(),
         timings: Vec::new(),
+        timings_real_dials: Vec::new(),
     };
     if !args.real_only {
         let types = ["paper-type1", "paper-type2", "paper-type3"];
@@ -130,7 +137,7 @@ pub fn read(args: &BenchReadArgs) -> anyhow::Result<()> {
                         }
                         (_, _, None) => unread += 1,
                     }
-                    all_timings.push(reading);
+                    sim_timings.push(reading);
                     bar.inc(1);
                 }
                 let within_2_sigma = calibrated as f64 / errs.len().max(1) as f64;
@@ -146,7 +153,7 @@ pub fn read(args: &BenchReadArgs) -> anyhow::Result<()> {
         let root = args.data.clone().unwrap_or_else(default_data_dir);
         let dials = root.join("jomjol-dials");
         if dials.join("labels.csv").exists() {
-            report.real_dials = Some(real_dials(&dials, &pool, &mut all_timings, args.quiet)?);
+            report.real_dials = Some(real_dials(&dials, &pool, &mut dial_timings, args.quiet)?);
         }
         let psi = root.join("intel-psi-gauge/images");
         if psi.exists() {
@@ -181,7 +188,8 @@ pub fn read(args: &BenchReadArgs) -> anyhow::Result<()> {
             }
         }
     }
-    report.timings = median_timings(&all_timings);
+    report.timings = median_timings(&sim_timings);
+    report.timings_real_dials = median_timings(&dial_timings);
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
@@ -279,6 +287,9 @@ fn real_dials(
 }
 
 fn median_timings(readings: &[Reading]) -> Vec<StageTime> {
+    if readings.is_empty() {
+        return Vec::new();
+    }
     let mut stages: Vec<String> = Vec::new();
     for r in readings {
         for (s, _) in &r.timings_ms.0 {
@@ -372,8 +383,31 @@ fn print_report(r: &Report) {
     }
     println!();
     println!("Median time per stage, one core:");
-    for t in &r.timings {
-        println!("  {:<12} {:>8.2} ms", t.stage, t.median_ms);
+    println!(
+        "  {:<12} {:>14} {:>16}",
+        "stage", "zoomed views", "real dial crops"
+    );
+    let mut stages: Vec<&str> = r.timings.iter().map(|t| t.stage.as_str()).collect();
+    for t in &r.timings_real_dials {
+        if !stages.contains(&t.stage.as_str()) {
+            // Before the total, which stays last.
+            let at = stages.len().saturating_sub(1);
+            stages.insert(at, &t.stage);
+        }
+    }
+    let cell = |times: &[StageTime], stage: &str| {
+        times
+            .iter()
+            .find(|t| t.stage == stage)
+            .map_or("-".to_string(), |t| format!("{:.2} ms", t.median_ms))
+    };
+    for stage in stages {
+        println!(
+            "  {:<12} {:>14} {:>16}",
+            stage,
+            cell(&r.timings, stage),
+            cell(&r.timings_real_dials, stage)
+        );
     }
 }
 

@@ -346,28 +346,46 @@ fn centroid_angle(image: &[f32], stride: usize, x: usize, y: usize) -> f64 {
     m01.atan2(m10)
 }
 
-/// Marks the pixels of a row that may be FAST-9 corners: at least two of the four compass
-/// points of their circle beyond the threshold on one side. `centre` holds the tested
-/// pixels; `west`, `east`, `up` and `down` the compass points of each (the same row 3 px
-/// left and right, the rows 3 px above and below), all as long as `flags`. Branch-free over
-/// equally long slices, so that it vectorises; [`fast_score`] decides.
+/// Marks the FAST-9 corners of one row: `flags[i]` for the pixel at `first + i` of row `y`
+/// (at least 3 px from every border) of a row-major `image` of `width`. Each of the 16
+/// circle pixels is compared with every centre of the row at once, the comparisons
+/// collected as bits, and the 9-arc searched in the bits: branch-free over equally long
+/// slices, so that it vectorises. Marks exactly the pixels [`fast_score`] calls corners.
 #[inline(always)]
-fn mark_possible_corners(
-    centre: &[f32],
-    [west, east, up, down]: [&[f32]; 4],
+fn mark_corners(
+    image: &[f32],
+    width: usize,
+    (first, y): (usize, usize),
     threshold: f32,
+    bright: &mut [u32],
+    dark: &mut [u32],
     flags: &mut [bool],
 ) {
     let n = flags.len();
-    let (centre, west, east, up, down) =
-        (&centre[..n], &west[..n], &east[..n], &up[..n], &down[..n]);
+    let (bright, dark) = (&mut bright[..n], &mut dark[..n]);
+    let centre = &image[y * width + first..][..n];
+    bright.fill(0);
+    dark.fill(0);
+    for (k, &(dx, dy)) in CIRCLE.iter().enumerate() {
+        let start = (y as i64 + dy) as usize * width + (first as i64 + dx) as usize;
+        let circle = &image[start..][..n];
+        for i in 0..n {
+            let c = centre[i];
+            bright[i] |= u32::from(circle[i] > c + threshold) << k;
+            dark[i] |= u32::from(circle[i] < c - threshold) << k;
+        }
+    }
+    #[inline(always)]
+    fn has_arc(bits: u32) -> bool {
+        let doubled = bits | (bits << 16);
+        let mut run = doubled;
+        for shift in 1..FAST_ARC {
+            run &= doubled >> shift;
+        }
+        run != 0
+    }
     for i in 0..n {
-        let c = centre[i];
-        let (hi, lo) = (c + threshold, c - threshold);
-        let compass = [up[i], east[i], down[i], west[i]];
-        let bright: u32 = compass.iter().map(|&v| u32::from(v > hi)).sum();
-        let dark: u32 = compass.iter().map(|&v| u32::from(v < lo)).sum();
-        flags[i] = (bright >= 2) | (dark >= 2);
+        flags[i] = has_arc(bright[i]) | has_arc(dark[i]);
     }
 }
 
@@ -395,22 +413,19 @@ fn fast_corners(
             if x_first >= x_end {
                 return;
             }
-            let row = &image[y * w..][..w];
-            let up = &image[(y - 3) * w..][..w];
-            let down = &image[(y + 3) * w..][..w];
-            let mut candidates = vec![false; x_end - x_first];
+            let n = x_end - x_first;
+            let mut candidates = vec![false; n];
+            let (mut bright, mut dark) = (vec![0u32; n], vec![0u32; n]);
             crate::simd::vectorized(
                 #[inline(always)]
                 || {
-                    mark_possible_corners(
-                        &row[x_first..],
-                        [
-                            &row[x_first - 3..],
-                            &row[x_first + 3..],
-                            &up[x_first..],
-                            &down[x_first..],
-                        ],
+                    mark_corners(
+                        image,
+                        w,
+                        (x_first, y),
                         threshold,
+                        &mut bright,
+                        &mut dark,
                         &mut candidates,
                     )
                 },
@@ -665,18 +680,42 @@ fn base_pattern() -> Vec<[f64; 4]> {
     tests
 }
 
+/// Side of a keypoint's patch, level pixels.
+const PATCH_SIDE: usize = 2 * HALF_PATCH_PX as usize + 1;
+
+/// [`rotated_patterns`] as indices of the two points of each test in a keypoint's patch,
+/// row-major with side [`PATCH_SIDE`] and the keypoint at its centre (built once).
+fn pattern_indices() -> &'static Vec<[[u16; 2]; TESTS]> {
+    static INDICES: OnceLock<Vec<[[u16; 2]; TESTS]>> = OnceLock::new();
+    INDICES.get_or_init(|| {
+        let index = |dx: i8, dy: i8| {
+            let (x, y) = (dx as i64 + HALF_PATCH_PX, dy as i64 + HALF_PATCH_PX);
+            u16::try_from(y * PATCH_SIDE as i64 + x).expect("test points lie inside the patch")
+        };
+        rotated_patterns()
+            .iter()
+            .map(|tests| tests.map(|[x1, y1, x2, y2]| [index(x1, y1), index(x2, y2)]))
+            .collect()
+    })
+}
+
 fn descriptor(level: &Level, keypoint: &Keypoint) -> OrbDescriptor {
     let (x, y) = level_pixel(level, keypoint);
     let bin = (keypoint.angle_rad / std::f64::consts::TAU * ANGLE_BINS as f64).round() as i64;
-    let tests = &rotated_patterns()[bin.rem_euclid(ANGLE_BINS as i64) as usize];
-    let stride = level.image.width() as i64;
-    let center = y as i64 * stride + x as i64;
-    // The patch margin keeps every test box inside the level.
-    let mean = |dx: i8, dy: i8| level.box_sums[(center + dy as i64 * stride + dx as i64) as usize];
+    let tests = &pattern_indices()[bin.rem_euclid(ANGLE_BINS as i64) as usize];
+    // The patch's box sums copied out first (the patch margin keeps it inside the level):
+    // the tests then read a few kilobytes in cache instead of 31 rows of the level.
+    let stride = level.image.width() as usize;
+    let r = HALF_PATCH_PX as usize;
+    let mut patch = [0.0f32; PATCH_SIDE * PATCH_SIDE];
+    for (dy, out) in patch.chunks_exact_mut(PATCH_SIDE).enumerate() {
+        let start = (y - r + dy) * stride + x - r;
+        out.copy_from_slice(&level.box_sums[start..][..PATCH_SIDE]);
+    }
     let mut words = [0u64; 4];
-    for (k, &[x1, y1, x2, y2]) in tests.iter().enumerate() {
-        if mean(x1, y1) < mean(x2, y2) {
-            words[k / 64] |= 1 << (k % 64);
+    for (word, tests) in words.iter_mut().zip(tests.chunks_exact(64)) {
+        for (bit, &[a, b]) in tests.iter().enumerate() {
+            *word |= u64::from(patch[a as usize] < patch[b as usize]) << bit;
         }
     }
     OrbDescriptor(words)
@@ -933,6 +972,32 @@ mod tests {
                     );
                 }
             }
+        }
+    }
+
+    #[test]
+    fn descriptors_agree_with_the_rotated_pattern_read_in_place() {
+        let image = shapes(200, 160);
+        let options = OrbOptions::default();
+        let levels = pyramid(&image, &options);
+        let (keypoints, descriptors) = orb_features(&image, None, &options);
+        assert!(keypoints.len() > 20, "{} keypoints", keypoints.len());
+        for (k, d) in keypoints.iter().zip(&descriptors) {
+            let level = &levels[level_index(&levels, k.scale)];
+            let (x, y) = level_pixel(level, k);
+            let w = level.image.width() as i64;
+            let bin = (k.angle_rad / std::f64::consts::TAU * ANGLE_BINS as f64).round() as i64;
+            let tests = &rotated_patterns()[bin.rem_euclid(ANGLE_BINS as i64) as usize];
+            let sum = |dx: i8, dy: i8| {
+                level.box_sums[((y as i64 + dy as i64) * w + x as i64 + dx as i64) as usize]
+            };
+            let mut words = [0u64; 4];
+            for (t, &[x1, y1, x2, y2]) in tests.iter().enumerate() {
+                if sum(x1, y1) < sum(x2, y2) {
+                    words[t / 64] |= 1 << (t % 64);
+                }
+            }
+            assert_eq!(*d, OrbDescriptor(words), "{k:?}");
         }
     }
 

@@ -344,16 +344,23 @@ fn gauss_newton(
     let mut boost: f64 = 1.0;
     loop {
         iterations += 1;
-        hessian = SMatrix::<f64, 8, 8>::zeros();
+        // The normal equations' upper triangle only (the Hessian is symmetric), each
+        // product rounded as `(w j) j^T` would round it.
+        let mut upper = [[0.0f64; 8]; 8];
         let mut gradient = SVector::<f64, 8>::zeros();
         for ((p, &w), &r) in points.iter().zip(&state.weights).zip(&state.residuals) {
             if w <= 0.0 {
                 continue;
             }
-            let j = SVector::<f64, 8>::from_column_slice(&p.j);
-            hessian += w * j * j.transpose();
-            gradient += w * r * j;
+            for a in 0..8 {
+                let wj = w * p.j[a];
+                for b in a..8 {
+                    upper[a][b] += wj * p.j[b];
+                }
+                gradient[a] += w * r * p.j[a];
+            }
         }
+        hessian = SMatrix::<f64, 8, 8>::from_fn(|a, b| upper[a.min(b)][a.max(b)]);
         let step = hessian.cholesky()?.solve(&gradient);
         let mut accepted = None;
         let mut lambda = boost;

@@ -85,11 +85,16 @@ fn convolve_columns(image: &GrayF32, kernel: &[f32]) -> GrayF32 {
     out.par_chunks_mut(w.max(1))
         .enumerate()
         .for_each(|(y, row_out)| {
-            for (i, k) in kernel.iter().enumerate() {
-                let sy = (y as isize + i as isize - r).clamp(0, h as isize - 1) as usize;
-                let row = &src[sy * w..(sy + 1) * w];
-                row_out.iter_mut().zip(row).for_each(|(o, a)| *o += k * a);
-            }
+            crate::simd::vectorized(
+                #[inline(always)]
+                || {
+                    for (i, k) in kernel.iter().enumerate() {
+                        let sy = (y as isize + i as isize - r).clamp(0, h as isize - 1) as usize;
+                        let row = &src[sy * w..(sy + 1) * w];
+                        row_out.iter_mut().zip(row).for_each(|(o, a)| *o += k * a);
+                    }
+                },
+            )
         });
     ImageBuffer::from_raw(w as u32, h as u32, out).expect("one sample per pixel")
 }

@@ -433,6 +433,11 @@ struct LocalContrast {
 /// Side of the blocks whose sums make the local contrast's grid, pixels.
 const CONTRAST_BLOCK_PX: usize = 3;
 
+const _: () = assert!(
+    CONTRAST_BLOCK_PX == 3,
+    "LocalContrast::new sums blocks of three pixels"
+);
+
 /// Blocks on the side of the square over which a node's mean and deviation are taken
 /// (odd): 5 blocks of 3 px, a 15 px square, a few tick pitches of a dial. A larger square
 /// spreads a shadow's edge over more points; a smaller one read the simulated views no
@@ -446,20 +451,59 @@ impl LocalContrast {
         let (columns, rows) = (w.div_ceil(b).max(2), h.div_ceil(b).max(2));
         // Per block: pixel count, sum and sum of squares, summed along each row of pixels
         // first (in single precision: a block row holds three values).
-        let mut blocks = vec![[0.0f64; 3]; columns * rows];
+        // Kept as three planes, each pass over a row a loop of its own, so that they
+        // vectorise (the sums are taken in the same order as pixel by pixel).
+        let mut counts = vec![0.0f64; columns * rows];
+        let mut sums = vec![0.0f64; columns * rows];
+        let mut squares = vec![0.0f64; columns * rows];
+        let full = w / b;
+        let (mut s, mut q) = (vec![0.0f32; columns], vec![0.0f32; columns]);
         for (y, row) in image.as_raw().chunks_exact(w.max(1)).enumerate() {
-            let block_row = &mut blocks[(y / b) * columns..][..columns];
-            for (chunk, block) in row.chunks(b).zip(block_row.iter_mut()) {
-                let (mut s, mut q) = (0.0f32, 0.0f32);
-                for &v in chunk {
-                    s += v;
-                    q += v * v;
+            let at = (y / b) * columns;
+            crate::simd::vectorized(
+                #[inline(always)]
+                || {
+                    for (k, chunk) in row.chunks_exact(b).enumerate().take(full) {
+                        let (v0, v1, v2) = (chunk[0], chunk[1], chunk[2]);
+                        s[k] = v0 + v1 + v2;
+                        q[k] = v0 * v0 + v1 * v1 + v2 * v2;
+                    }
+                },
+            );
+            let mut used = full;
+            if full < columns && w > 0 {
+                // The row's last, partial block.
+                let tail = &row[full * b..];
+                let (mut ts, mut tq) = (0.0f32, 0.0f32);
+                for &v in tail {
+                    ts += v;
+                    tq += v * v;
                 }
-                block[0] += chunk.len() as f64;
-                block[1] += s as f64;
-                block[2] += q as f64;
+                (s[full], q[full]) = (ts, tq);
+                counts[at + full] += tail.len() as f64;
+                used = full + 1;
             }
+            crate::simd::vectorized(
+                #[inline(always)]
+                || {
+                    let (c, sum, sq) = (
+                        &mut counts[at..at + full],
+                        &mut sums[at..at + used],
+                        &mut squares[at..at + used],
+                    );
+                    for v in c {
+                        *v += b as f64;
+                    }
+                    for (o, &v) in sum.iter_mut().zip(&s[..used]) {
+                        *o += v as f64;
+                    }
+                    for (o, &v) in sq.iter_mut().zip(&q[..used]) {
+                        *o += v as f64;
+                    }
+                },
+            );
         }
+        let blocks = |k: usize| [counts[k], sums[k], squares[k]];
         // Each node's square of blocks from a summed-area table over the blocks: four
         // look-ups instead of a sum over the square.
         let stride = columns + 1;
@@ -467,7 +511,7 @@ impl LocalContrast {
         for j in 0..rows {
             let mut run = [0.0f64; 3];
             for i in 0..columns {
-                let block = blocks[j * columns + i];
+                let block = blocks(j * columns + i);
                 let above = table[j * stride + i + 1];
                 for c in 0..3 {
                     run[c] += block[c];

@@ -352,12 +352,12 @@ fn gauss_newton(
             if w <= 0.0 {
                 continue;
             }
-            for a in 0..8 {
-                let wj = w * p.j[a];
-                for b in a..8 {
-                    upper[a][b] += wj * p.j[b];
+            for (a, (row, &ja)) in upper.iter_mut().zip(&p.j).enumerate() {
+                let wj = w * ja;
+                for (h, &jb) in row[a..].iter_mut().zip(&p.j[a..]) {
+                    *h += wj * jb;
                 }
-                gradient[a] += w * r * p.j[a];
+                gradient[a] += w * r * ja;
             }
         }
         hessian = SMatrix::<f64, 8, 8>::from_fn(|a, b| upper[a.min(b)][a.max(b)]);

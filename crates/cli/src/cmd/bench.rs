@@ -387,8 +387,15 @@ fn print_report(r: &Report) {
         "  {:<12} {:>14} {:>16}",
         "stage", "zoomed views", "real dial crops"
     );
-    let mut stages: Vec<&str> = r.timings.iter().map(|t| t.stage.as_str()).collect();
-    for t in &r.timings_real_dials {
+    // The stages of the first non-empty set (its total last), then the other's own ones
+    // before that total.
+    let (first, other) = if r.timings.is_empty() {
+        (&r.timings_real_dials, &r.timings)
+    } else {
+        (&r.timings, &r.timings_real_dials)
+    };
+    let mut stages: Vec<&str> = first.iter().map(|t| t.stage.as_str()).collect();
+    for t in other {
         if !stages.contains(&t.stage.as_str()) {
             // Before the total, which stays last.
             let at = stages.len().saturating_sub(1);

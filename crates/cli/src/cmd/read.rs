@@ -27,6 +27,16 @@ pub fn run(args: &ReadArgs) -> anyhow::Result<()> {
     if let Some(dir) = &args.annotate {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
+    // The batch runs on a worker of its own pool, so that the reader's parallel loops start
+    // on a worker too instead of each handing its work over from this thread and waiting.
+    let pool = rayon::ThreadPoolBuilder::new()
+        .build()
+        .context("cannot start the reading threads")?;
+    pool.install(|| read_all(args, &reader, &options))
+}
+
+/// The batch itself: a line per image (and its annotated copy when asked).
+fn read_all(args: &ReadArgs, reader: &Reader, options: &ReadOptions) -> anyhow::Result<()> {
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
     for path in &args.images {

@@ -471,7 +471,7 @@ impl LocalContrast {
                 },
             );
             let mut used = full;
-            if full < columns && w > 0 {
+            if full < columns {
                 // The row's last, partial block.
                 let tail = &row[full * b..];
                 let (mut ts, mut tq) = (0.0f32, 0.0f32);

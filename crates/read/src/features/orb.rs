@@ -269,19 +269,23 @@ fn fast_score(image: &[f32], offsets: &[isize; 16], centre: usize, threshold: f3
             dark_sum += lo - v;
         }
     }
-    let has_arc = |bits: u32| {
-        let doubled = bits | (bits << 16);
-        let mut run = doubled;
-        for shift in 1..FAST_ARC {
-            run &= doubled >> shift;
-        }
-        run != 0
-    };
     match (has_arc(bright_bits), has_arc(dark_bits)) {
         (true, _) => Some(bright_sum),
         (_, true) => Some(dark_sum),
         _ => None,
     }
+}
+
+/// Whether the 16 circle bits (bit `k`: circle pixel `k` beyond the threshold) hold a
+/// contiguous arc of [`FAST_ARC`], wrapping around.
+#[inline(always)]
+fn has_arc(bits: u32) -> bool {
+    let doubled = bits | (bits << 16);
+    let mut run = doubled;
+    for shift in 1..FAST_ARC {
+        run &= doubled >> shift;
+    }
+    run != 0
 }
 
 /// Harris corner measure `det M - k tr(M)^2` of the 7 x 7 block of Sobel gradients around
@@ -374,15 +378,6 @@ fn mark_corners(
             bright[i] |= u32::from(circle[i] > c + threshold) << k;
             dark[i] |= u32::from(circle[i] < c - threshold) << k;
         }
-    }
-    #[inline(always)]
-    fn has_arc(bits: u32) -> bool {
-        let doubled = bits | (bits << 16);
-        let mut run = doubled;
-        for shift in 1..FAST_ARC {
-            run &= doubled >> shift;
-        }
-        run != 0
     }
     for i in 0..n {
         flags[i] = has_arc(bright[i]) | has_arc(dark[i]);

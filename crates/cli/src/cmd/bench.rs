@@ -97,7 +97,8 @@ pub fn read(args: &BenchReadArgs) -> anyhow::Result<()> {
         for h in [1.1, 1.5] {
             cells.push((format!("indoor {h} m"), Some(LightingScene::Indoor), h));
         }
-        let total = types.len() * cells.len() * args.count;
+        // Each view counts twice on the bar: once rendered, once read.
+        let total = 2 * types.len() * cells.len() * args.count;
         let bar = progress(total as u64, args.quiet);
         for (t_idx, name) in types.iter().enumerate() {
             let spec = gaugebot_gauge::builtin(name)?;
@@ -106,19 +107,30 @@ pub fn read(args: &BenchReadArgs) -> anyhow::Result<()> {
                 let mut errs = Vec::new();
                 let mut calibrated = 0usize;
                 let (mut unread, mut uncertain, mut wrong_ok) = (0, 0, 0);
-                for i in 0..args.count {
-                    let seed = args.seed ^ ((t_idx as u64) << 40 | (c_idx as u64) << 32 | i as u64);
-                    let request = SceneRequest {
-                        gauge: GaugeChoice::Spec(Box::new(spec.clone())),
-                        lighting: *lighting,
-                        occlusion: Some(Occlusion::None),
-                        view: View::Zoomed,
-                        distance_m: Some(2.5),
-                        gauge_height_m: Some(*height),
-                        ..SceneRequest::default()
-                    };
-                    // Rendering uses both cores; reading is timed on one.
-                    let frame = render_frame(seed, &request, &RenderOptions::default())?;
+                // The cell's frames are rendered first and then read back to back, as
+                // frames come from a camera: a frame rendered just before each reading
+                // left the caches full of the renderer's scene and timed a cold reader
+                // (360 views: median 11.6 ms that way, 10.3 ms back to back).
+                let frames = (0..args.count)
+                    .map(|i| {
+                        let seed =
+                            args.seed ^ ((t_idx as u64) << 40 | (c_idx as u64) << 32 | i as u64);
+                        let request = SceneRequest {
+                            gauge: GaugeChoice::Spec(Box::new(spec.clone())),
+                            lighting: *lighting,
+                            occlusion: Some(Occlusion::None),
+                            view: View::Zoomed,
+                            distance_m: Some(2.5),
+                            gauge_height_m: Some(*height),
+                            ..SceneRequest::default()
+                        };
+                        // Rendering uses both cores; reading is timed on one.
+                        let frame = render_frame(seed, &request, &RenderOptions::default());
+                        bar.inc(1);
+                        frame
+                    })
+                    .collect::<Result<Vec<_>, _>>()?;
+                for frame in &frames {
                     let truth = frame.truth.gauges.first().map(|g| g.value);
                     let reading = pool.install(|| reader.read(&frame.image));
                     match (reading.status, reading.value, truth) {

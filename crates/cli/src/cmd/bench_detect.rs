@@ -2,6 +2,7 @@
 //! (ROC and the paper's Table II columns, occlusion as in Table III, designs held out of
 //! training), on the real photos, against the HOG-SVM baseline, and its speed.
 
+use std::collections::HashMap;
 use std::path::Path;
 use std::time::Instant;
 
@@ -485,24 +486,59 @@ fn size_rows(results: &[FrameResult], threshold: f32) -> Vec<HitRow> {
         .collect()
 }
 
-/// The real photos: each is a close-up in which the dial fills the frame, so the truth is
-/// the whole image (the crops are cut tight around the dial).
+/// The dial boxes of the psi-200 photos, measured by eye (`labels.json`: `dial_bbox_px` per
+/// image file name).
+fn psi_dial_boxes(dir: &Path) -> anyhow::Result<HashMap<String, [f32; 4]>> {
+    let path = dir.join("intel-psi-gauge/labels.json");
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    let labels: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{} is not JSON", path.display()))?;
+    let mut boxes = HashMap::new();
+    for image in labels["images"].as_array().into_iter().flatten() {
+        let (Some(file), Some(bbox)) = (image["file"].as_str(), image["dial_bbox_px"].as_array())
+        else {
+            continue;
+        };
+        let values: Vec<f32> = bbox
+            .iter()
+            .filter_map(|v| v.as_f64())
+            .map(|v| v as f32)
+            .collect();
+        let name = Path::new(file)
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned());
+        if let (Ok(b), Some(name)) = (<[f32; 4]>::try_from(values), name) {
+            boxes.insert(name, b);
+        }
+    }
+    Ok(boxes)
+}
+
+/// The real photos, close-ups of one gauge. The psi-200 photos show the gauge's housing and
+/// what is around it, so their truth is the dial's box measured by eye; the water-meter
+/// crops are cut tight around the dial, so theirs is the whole image.
 fn real_rows(detector: &Detector, dir: &Path, threshold: f32) -> anyhow::Result<Vec<HitRow>> {
     let limits = DecodeLimits::default();
     let mut rows = Vec::new();
+    let psi_boxes = psi_dial_boxes(dir)?;
     let sets = [
         (
             "real psi-200 photos",
             dir.join("intel-psi-gauge/images"),
             "gauge-",
+            Some(&psi_boxes),
+            "close-ups of a gauge in its surroundings (truth = the dial's box, by eye)",
         ),
         (
             "real water-meter dial crops",
             dir.join("jomjol-dials/images"),
             "",
+            None,
+            "close-ups: the dial fills the frame (truth = whole image)",
         ),
     ];
-    for (name, folder, prefix) in sets {
+    for (name, folder, prefix, boxes, note) in sets {
         let mut files: Vec<_> = std::fs::read_dir(&folder)
             .with_context(|| format!("cannot list {}", folder.display()))?
             .filter_map(|e| e.ok().map(|e| e.path()))
@@ -515,36 +551,39 @@ fn real_rows(detector: &Detector, dir: &Path, threshold: f32) -> anyhow::Result<
             })
             .collect();
         files.sort();
+        // The truth of each photo: its box by eye, or the whole image.
+        let truth_of = |path: &Path, w: f32, h: f32| -> anyhow::Result<[f32; 4]> {
+            let Some(boxes) = boxes else {
+                return Ok([0.0, 0.0, w, h]);
+            };
+            let file = path.file_name().map(|n| n.to_string_lossy().into_owned());
+            file.and_then(|f| boxes.get(&f).copied())
+                .with_context(|| format!("labels.json has no dial_bbox_px for {}", path.display()))
+        };
         let results: Vec<FrameResult> = files
             .par_iter()
-            .filter_map(|p| load_rgb(p, &limits).ok())
-            .map(|image| {
+            .filter_map(|p| Some((p, load_rgb(p, &limits).ok()?)))
+            .map(|(path, image)| {
                 let (w, h) = (image.width() as f32, image.height() as f32);
                 let dets = detector.detect_scored(&image, 0.01);
-                FrameResult {
+                Ok(FrameResult {
                     detections: dets.iter().map(|d| (d.bbox_px, d.score)).collect(),
                     truths: vec![GroundTruth {
-                        bbox: BoxPx::from_xywh([0.0, 0.0, w, h]),
+                        bbox: BoxPx::from_xywh(truth_of(path, w, h)?),
                         difficult: false,
                     }],
-                }
+                })
             })
-            .collect();
+            .collect::<anyhow::Result<_>>()?;
         let fpr = point_at(&results, threshold).fpr;
-        rows.push(hit_row(
-            name,
-            &results,
-            fpr,
-            threshold,
-            "close-ups: the dial fills the frame (truth = whole image)",
-        ));
+        rows.push(hit_row(name, &results, fpr, threshold, note));
     }
     Ok(rows)
 }
 
 /// Wide views with a real gauge in them: rendered scenes without any gauge, each with one
-/// real photo (a psi-200 photo or a water-meter dial crop) pasted at 30-160 px through a
-/// round mask. Tests that the detector knows real gauges at the sizes of a wide view.
+/// real dial (a psi-200 photo cut to its dial, or a water-meter dial crop) pasted at 30-160
+/// px through a round mask. Tests that the detector knows real gauges at the sizes of a wide view.
 fn composite_frames(
     dir: &Path,
     config: &DatasetConfig,
@@ -553,11 +592,17 @@ fn composite_frames(
 ) -> anyhow::Result<Vec<TestFrame>> {
     let limits = DecodeLimits::default();
     let mut sources: Vec<RgbImage> = Vec::new();
+    // The psi-200 photos cut to their dials' boxes, tight as the dial crops are, so that the
+    // round paste is the dial and the truth box its own.
+    let psi_boxes = psi_dial_boxes(dir)?;
     for name in ["gauge-1.jpg", "gauge-2.jpg"] {
-        sources.push(load_rgb(
-            &dir.join("intel-psi-gauge/images").join(name),
-            &limits,
-        )?);
+        let photo = load_rgb(&dir.join("intel-psi-gauge/images").join(name), &limits)?;
+        let [x, y, w, h] = *psi_boxes
+            .get(name)
+            .with_context(|| format!("labels.json has no dial_bbox_px for {name}"))?;
+        let dial =
+            image::imageops::crop_imm(&photo, x as u32, y as u32, w as u32, h as u32).to_image();
+        sources.push(dial);
     }
     let mut dials: Vec<_> = std::fs::read_dir(dir.join("jomjol-dials/images"))
         .context("cannot list the dial crops")?
@@ -884,6 +929,41 @@ mod plot {
                 tiny_skia::FillRule::Winding,
                 Transform::identity(),
                 None,
+            );
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use gaugebot_read::{ReadOptions, Reader};
+
+    /// The dial boxes by eye agree with the circle the reader finds in each photo: two
+    /// independent measurements of the same dial.
+    #[test]
+    fn psi_dial_boxes_match_the_dials_the_reader_finds() {
+        let dir = default_data_dir();
+        let boxes = psi_dial_boxes(&dir).unwrap();
+        let reader = Reader::new(
+            gaugebot_gauge::builtin("psi-200").unwrap(),
+            ReadOptions::default(),
+        )
+        .unwrap();
+        for name in ["gauge-1.jpg", "gauge-2.jpg"] {
+            let [x, y, w, h] = boxes[name];
+            let path = dir.join("intel-psi-gauge/images").join(name);
+            let image = load_rgb(&path, &DecodeLimits::default()).unwrap();
+            assert!(x >= 0.0 && y >= 0.0, "{name}: box starts outside the image");
+            assert!(x + w <= image.width() as f32 && y + h <= image.height() as f32);
+            let found = reader.read(&image).evidence.dial_circle_px.unwrap();
+            let (cx, cy, r) = (x + w / 2.0, y + h / 2.0, w / 2.0);
+            let off = (found[0] as f32 - cx).hypot(found[1] as f32 - cy);
+            assert!(off < 5.0, "{name}: centres {off:.1} px apart");
+            assert!(
+                (found[2] as f32 - r).abs() < 6.0,
+                "{name}: radius {} vs {r}",
+                found[2]
             );
         }
     }

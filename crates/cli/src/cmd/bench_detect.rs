@@ -515,6 +515,14 @@ fn psi_dial_boxes(dir: &Path) -> anyhow::Result<HashMap<String, [f32; 4]>> {
     Ok(boxes)
 }
 
+/// The box by eye of the psi-200 photo named `file` among `boxes`.
+fn dial_box(boxes: &HashMap<String, [f32; 4]>, file: &str) -> anyhow::Result<[f32; 4]> {
+    boxes
+        .get(file)
+        .copied()
+        .with_context(|| format!("labels.json has no dial_bbox_px for {file}"))
+}
+
 /// The real photos, close-ups of one gauge. The psi-200 photos show the gauge's housing and
 /// what is around it, so their truth is the dial's box measured by eye; the water-meter
 /// crops are cut tight around the dial, so theirs is the whole image.
@@ -556,9 +564,8 @@ fn real_rows(detector: &Detector, dir: &Path, threshold: f32) -> anyhow::Result<
             let Some(boxes) = boxes else {
                 return Ok([0.0, 0.0, w, h]);
             };
-            let file = path.file_name().map(|n| n.to_string_lossy().into_owned());
-            file.and_then(|f| boxes.get(&f).copied())
-                .with_context(|| format!("labels.json has no dial_bbox_px for {}", path.display()))
+            let file = path.file_name().unwrap_or_default().to_string_lossy();
+            dial_box(boxes, &file)
         };
         let results: Vec<FrameResult> = files
             .par_iter()
@@ -597,9 +604,7 @@ fn composite_frames(
     let psi_boxes = psi_dial_boxes(dir)?;
     for name in ["gauge-1.jpg", "gauge-2.jpg"] {
         let photo = load_rgb(&dir.join("intel-psi-gauge/images").join(name), &limits)?;
-        let [x, y, w, h] = *psi_boxes
-            .get(name)
-            .with_context(|| format!("labels.json has no dial_bbox_px for {name}"))?;
+        let [x, y, w, h] = dial_box(&psi_boxes, name)?;
         let dial =
             image::imageops::crop_imm(&photo, x as u32, y as u32, w as u32, h as u32).to_image();
         sources.push(dial);

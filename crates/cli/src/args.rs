@@ -50,6 +50,13 @@ pub struct DetectArgs {
     /// Write each image with its detections drawn into DIR.
     #[arg(long, value_name = "DIR")]
     pub annotate: Option<PathBuf>,
+    /// Longer side of the network input for images larger than it, pixels (larger finds
+    /// smaller gauges, slower).
+    #[arg(long, value_name = "PX", default_value_t = 512)]
+    pub input: usize,
+    /// Smaller images are enlarged to this longer side only, pixels.
+    #[arg(long, value_name = "PX", default_value_t = 416)]
+    pub min_input: usize,
 }
 
 /// `gaugebot train-detector`.
@@ -76,6 +83,11 @@ pub struct TrainDetectorArgs {
     /// Side of the square training crops, pixels (multiple of 32).
     #[arg(long, default_value_t = 224)]
     pub input: usize,
+    /// Longer side of the frames at inference, pixels: crops are cut at this scale (with
+    /// random rescaling around it), so gauges have the sizes the detector will meet
+    /// (`gaugebot detect --input`; the stages before step 12200 used 416).
+    #[arg(long, value_name = "PX", default_value_t = 512)]
+    pub inference_side: usize,
     /// Chance that a crop blows a large gauge up to fill it (close-ups, the servo's last
     /// zoomed-in steps).
     #[arg(long, default_value_t = 0.2)]
@@ -154,6 +166,12 @@ pub struct BenchDetectArgs {
     /// Skip the HOG-SVM baseline (its training takes minutes).
     #[arg(long)]
     pub no_baseline: bool,
+    /// Longer side of the detector's input for images larger than it, pixels.
+    #[arg(long, value_name = "PX", default_value_t = 512)]
+    pub input: usize,
+    /// Smaller images are enlarged to this longer side only, pixels.
+    #[arg(long, value_name = "PX", default_value_t = 416)]
+    pub min_input: usize,
     /// Write the ROC curve here.
     #[arg(long, value_name = "PNG", default_value = "docs/detect-roc.png")]
     pub roc_png: PathBuf,

@@ -84,29 +84,38 @@ fn fixed_wide_scenes_give_the_gauge_box() {
     assert!(false_alarms_total <= 1, "{false_alarms_total} false alarms");
 }
 
-/// Real close-ups (the gauge fills the frame): the box covers most of the frame.
+/// Real close-ups of a gauge in its surroundings: the dial's box (measured by eye, in the
+/// photos' `labels.json`) is found.
 #[test]
-#[ignore = "unfinished (issue 4): the committed weights box only the inner three quarters of a real close-up (IoU 0.34-0.37)"]
 fn real_psi_gauge_photos_are_found() {
     let d = detector();
-    for name in ["gauge-1.jpg", "gauge-2.jpg"] {
-        let path = repo()
-            .join("testdata/real/intel-psi-gauge/images")
-            .join(name);
-        let image = image::open(&path).unwrap().to_rgb8();
-        let whole = BoxPx::from_xywh([0.0, 0.0, image.width() as f32, image.height() as f32]);
+    let dir = repo().join("testdata/real/intel-psi-gauge");
+    let labels: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("labels.json")).unwrap()).unwrap();
+    let images = labels["images"].as_array().unwrap();
+    assert_eq!(images.len(), 2);
+    for entry in images {
+        let file = entry["file"].as_str().unwrap();
+        let b: Vec<f32> = entry["dial_bbox_px"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap() as f32)
+            .collect();
+        let dial = BoxPx::from_xywh([b[0], b[1], b[2], b[3]]);
+        let image = image::open(dir.join(file)).unwrap().to_rgb8();
         let found = d.detect(&image);
         let best = found
             .iter()
-            .map(|f| iou(&f.bbox_px, &whole))
+            .map(|f| iou(&f.bbox_px, &dial))
             .fold(0.0, f32::max);
-        assert!(best >= 0.5, "{name}: {found:?}");
+        assert!(best >= 0.5, "{file}: {found:?}");
     }
 }
 
 /// Real water-meter close-ups (every tenth of the 1,000 crops): the dial fills the crop.
-/// Short of the goal (found: 67 of these 100 with the committed weights, 58 % of all 1,000
-/// in `gaugebot bench detect`); this bound keeps what was gained from slipping back.
+/// Found: 92 of these 100 with the committed weights (97.3 % of all 1,000 in `gaugebot
+/// bench detect`); this bound keeps what was gained from slipping back.
 #[test]
 fn real_water_meter_close_ups_are_found_in_part() {
     let d = detector();
@@ -128,5 +137,5 @@ fn real_water_meter_close_ups_are_found_in_part() {
         }
     }
     assert_eq!(n, 100);
-    assert!(found >= 50, "{found} of {n} close-ups found");
+    assert!(found >= 88, "{found} of {n} close-ups found");
 }

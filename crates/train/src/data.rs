@@ -107,7 +107,7 @@ pub fn load_dataset(dir: &Path, classes: &[String]) -> Result<Vec<Example>, Trai
 pub struct AugmentOptions {
     /// Side of the square crop fed to the network, pixels.
     pub input_px: usize,
-    /// Longer side of the frame at inference, pixels (the detector's default is 416): crops
+    /// Longer side of the frame at inference, pixels (the detector's default input): crops
     /// are taken around this scale, so objects have the sizes they will have at inference.
     pub inference_long_side_px: usize,
     /// Random rescaling around the inference scale, as `[min, max]` factors.
@@ -133,7 +133,7 @@ impl Default for AugmentOptions {
     fn default() -> Self {
         Self {
             input_px: 224,
-            inference_long_side_px: 416,
+            inference_long_side_px: gaugebot_detect::DetectOptions::default().input_long_side_px,
             scale_range: [0.55, 1.9],
             gauge_crop_chance: 0.75,
             fill_chance: 0.2,

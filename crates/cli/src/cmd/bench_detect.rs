@@ -86,7 +86,14 @@ struct TestFrame {
 
 /// Runs the benchmark and prints its tables.
 pub fn run(args: &BenchDetectArgs) -> anyhow::Result<()> {
-    let detector = super::detect::load_detector(args.weights.as_deref(), DetectOptions::default())?;
+    let detector = super::detect::load_detector(
+        args.weights.as_deref(),
+        DetectOptions {
+            input_long_side_px: args.input,
+            min_input_long_side_px: args.min_input,
+            ..DetectOptions::default()
+        },
+    )?;
     let threshold = detector.options().threshold;
     let n = args.count.max(4);
     let builtins = gaugebot_gauge::builtins();

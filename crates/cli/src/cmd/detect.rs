@@ -60,6 +60,8 @@ pub fn run(args: &DetectArgs) -> anyhow::Result<()> {
         args.weights.as_deref(),
         DetectOptions {
             threshold: args.threshold,
+            input_long_side_px: args.input,
+            min_input_long_side_px: args.min_input,
             ..DetectOptions::default()
         },
     )?;

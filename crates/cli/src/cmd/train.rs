@@ -15,6 +15,7 @@ pub fn run(args: &TrainDetectorArgs) -> anyhow::Result<()> {
         batch: args.batch,
         augment: AugmentOptions {
             input_px: args.input,
+            inference_long_side_px: args.inference_side,
             fill_chance: args.fill_chance,
             fill_max: args.fill_max,
             soften_chance: args.soften_chance,

@@ -210,19 +210,66 @@ fn resample_rows(src: &[f32], width: usize, wx: &[Taps]) -> Vec<f32> {
         w[shift..shift + t.weights.len()].copy_from_slice(&t.weights);
     }
     let mut out = vec![0.0f32; src.len() / width * wx.len()];
-    out.par_chunks_mut(wx.len().max(1))
+    // A tap count known at compile time unrolls the dot product: the horizontal passes of
+    // a reading (2-6 taps) took four times the instructions of the vertical ones before.
+    match n {
+        1 => rows_with_taps::<1>(src, width, &starts, &weights, &mut out),
+        2 => rows_with_taps::<2>(src, width, &starts, &weights, &mut out),
+        3 => rows_with_taps::<3>(src, width, &starts, &weights, &mut out),
+        4 => rows_with_taps::<4>(src, width, &starts, &weights, &mut out),
+        5 => rows_with_taps::<5>(src, width, &starts, &weights, &mut out),
+        6 => rows_with_taps::<6>(src, width, &starts, &weights, &mut out),
+        7 => rows_with_taps::<7>(src, width, &starts, &weights, &mut out),
+        8 => rows_with_taps::<8>(src, width, &starts, &weights, &mut out),
+        _ => rows_with_any_taps(src, width, n, &starts, &weights, &mut out),
+    }
+    out
+}
+
+/// [`resample_rows`]'s loop for `n` taps per output, `n` known at run time only.
+fn rows_with_any_taps(
+    src: &[f32],
+    width: usize,
+    n: usize,
+    starts: &[usize],
+    weights: &[f32],
+    out: &mut [f32],
+) {
+    out.par_chunks_mut(starts.len().max(1))
         .zip(src.par_chunks(width))
         .for_each(|(out, row)| {
             for ((o, &start), w) in out
                 .iter_mut()
-                .zip(&starts)
+                .zip(starts)
                 .zip(weights.chunks_exact(n.max(1)))
             {
                 let inputs = &row[start..start + n];
                 *o = w.iter().zip(inputs).map(|(c, v)| c * v).sum();
             }
         });
-    out
+}
+
+/// [`resample_rows`]'s loop for exactly `N` taps per output (`weights` holds `N` per
+/// output), summed in the same order as the general loop.
+fn rows_with_taps<const N: usize>(
+    src: &[f32],
+    width: usize,
+    starts: &[usize],
+    weights: &[f32],
+    out: &mut [f32],
+) {
+    let (taps, _) = weights.as_chunks::<N>();
+    let outputs = starts.len().max(1);
+    out.par_chunks_mut(outputs)
+        .zip(src.par_chunks(width))
+        .for_each(|(out, row)| {
+            for ((o, &start), w) in out.iter_mut().zip(starts).zip(taps) {
+                let inputs: &[f32; N] = row[start..start + N]
+                    .try_into()
+                    .expect("a tap window lies inside its row");
+                *o = w.iter().zip(inputs).map(|(c, v)| c * v).sum();
+            }
+        });
 }
 
 /// Resamples every column of the row-major `src` (rows `width` long) by the taps `wy`, row
@@ -372,6 +419,34 @@ mod tests {
             }
         }
         assert!((g.magnitude_at(5, 5) - 0.1f32.hypot(0.05)).abs() < 1e-5);
+    }
+
+    #[test]
+    fn fixed_tap_counts_sum_as_the_general_loop_does() {
+        fn check<const N: usize>() {
+            let width = 37;
+            let src: Vec<f32> = (0..width * 5)
+                .map(|i| ((i * 7919) % 101) as f32 / 101.0)
+                .collect();
+            let starts: Vec<usize> = (0..11).map(|j| (j * 3) % (width - N + 1)).collect();
+            let weights: Vec<f32> = (0..starts.len() * N)
+                .map(|i| ((i * 31) % 17) as f32 / 17.0)
+                .collect();
+            let mut fixed = vec![0.0f32; 5 * starts.len()];
+            let mut general = fixed.clone();
+            rows_with_taps::<N>(&src, width, &starts, &weights, &mut fixed);
+            rows_with_any_taps(&src, width, N, &starts, &weights, &mut general);
+            assert_eq!(fixed, general, "{N} taps");
+            assert!(fixed.iter().any(|&v| v != 0.0));
+        }
+        check::<1>();
+        check::<2>();
+        check::<3>();
+        check::<4>();
+        check::<5>();
+        check::<6>();
+        check::<7>();
+        check::<8>();
     }
 
     #[test]

@@ -550,4 +550,8 @@ fn detect_finds_the_gauge_and_goes_on_past_bad_files() {
     // A bad threshold is refused up front.
     let o = gaugebot(&["detect", s(&good), "--threshold", "1.5"]);
     assert_clean_failure(&o);
+    // So is an input side the network cannot take.
+    let o = gaugebot(&["detect", s(&good), "--input", "20"]);
+    assert_clean_failure(&o);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--input"));
 }

@@ -29,6 +29,7 @@ pub struct DetectOptions {
     /// (a close-up crop) is enlarged to this only. Between the two, images keep their size.
     /// A dial filling the input beyond this is too large for the network (1000 real dial
     /// crops of 92-215 px: 97 % found enlarged to 416, 33 % at 512, 54 % at their own size).
+    /// Above [`Self::input_long_side_px`] it counts as that.
     pub min_input_long_side_px: usize,
     /// At most this many detections per frame.
     pub max_detections: usize,
@@ -83,13 +84,15 @@ pub struct Detector {
 impl Detector {
     /// A detector of these weights.
     pub fn new(weights: &DetectorWeights, options: DetectOptions) -> Result<Self, DetectError> {
-        let (long, min) = (options.input_long_side_px, options.min_input_long_side_px);
-        if !(32..=4096).contains(&long) || !(32..=long).contains(&min) {
-            return Err(DetectError::BadInput {
-                reason: format!(
-                    "input sides {min} and {long} px: must be 32 to 4096, the smaller first"
-                ),
-            });
+        for (name, side) in [
+            ("input side", options.input_long_side_px),
+            ("smallest input side", options.min_input_long_side_px),
+        ] {
+            if !(32..=4096).contains(&side) {
+                return Err(DetectError::BadInput {
+                    reason: format!("{name} {side} px: must be 32 to 4096"),
+                });
+            }
         }
         Ok(Self {
             net: Network::from_weights(weights)?,
@@ -173,6 +176,12 @@ mod tests {
         assert_eq!(o.input_long_side_for(4000), 512);
         assert_eq!(o.input_long_side_for(150), 416);
         assert_eq!(o.input_long_side_for(450), 450);
+        let small = DetectOptions {
+            input_long_side_px: 320,
+            ..DetectOptions::default()
+        };
+        assert_eq!(small.input_long_side_for(150), 320);
+        assert_eq!(small.input_long_side_for(768), 320);
         let lb = Letterbox::fit(768, 432, o.input_long_side_for(768));
         assert_eq!((lb.input_width, lb.input_height), (512, 288));
     }

@@ -86,6 +86,7 @@ struct TestFrame {
 
 /// Runs the benchmark and prints its tables.
 pub fn run(args: &BenchDetectArgs) -> anyhow::Result<()> {
+    super::detect::check_input_sides(args.input, args.min_input)?;
     let detector = super::detect::load_detector(
         args.weights.as_deref(),
         DetectOptions {

@@ -56,6 +56,7 @@ pub fn run(args: &DetectArgs) -> anyhow::Result<()> {
     if !(0.0..=1.0).contains(&args.threshold) {
         anyhow::bail!("--threshold must be within 0..1");
     }
+    check_input_sides(args.input, args.min_input)?;
     let detector = load_detector(
         args.weights.as_deref(),
         DetectOptions {
@@ -161,4 +162,14 @@ pub fn draw(image: &image::RgbImage, found: &[Detection]) -> image::RgbImage {
         }
     }
     out
+}
+
+/// `--input` and `--min-input` as the detector accepts them.
+pub fn check_input_sides(input: usize, min_input: usize) -> anyhow::Result<()> {
+    for (flag, side) in [("--input", input), ("--min-input", min_input)] {
+        if !(32..=4096).contains(&side) {
+            anyhow::bail!("{flag} must be 32 to 4096 px (got {side})");
+        }
+    }
+    Ok(())
 }

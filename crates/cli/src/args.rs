@@ -85,7 +85,7 @@ pub struct TrainDetectorArgs {
     pub input: usize,
     /// Longer side of the frames at inference, pixels: crops are cut at this scale (with
     /// random rescaling around it), so gauges have the sizes the detector will meet
-    /// (`gaugebot detect --input`; the stages before step 12200 used 416).
+    /// (`gaugebot detect --input`; every stage of the committed weights used 416).
     #[arg(long, value_name = "PX", default_value_t = 512)]
     pub inference_side: usize,
     /// Chance that a crop blows a large gauge up to fill it (close-ups, the servo's last

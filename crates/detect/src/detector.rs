@@ -22,8 +22,9 @@ pub struct DetectOptions {
     /// Longer side of the network input for an image larger than it, pixels (the shorter
     /// side is the frame's, scaled, rounded up to a multiple of 32). 512, not the paper's
     /// 416: a 768x432 wide view then loses a third of its resolution instead of half, and
-    /// gauges of 16-40 px are found more often (100 simulated frames: TPR at FPR 0.005 60 ->
-    /// 87 %), at about 1.3 times the time.
+    /// gauges of 16-40 px are found more often (`gaugebot bench detect`, 400 simulated
+    /// frames: 16-40 px 73 -> 81 %, TPR at FPR 0.005 77.7 -> 84.5 %), at 1.2 times the time
+    /// (median 9.8 -> 11.8 ms).
     pub input_long_side_px: usize,
     /// Longer side of the network input for an image smaller than it, pixels: a small image
     /// (a close-up crop) is enlarged to this only. Between the two, images keep their size.

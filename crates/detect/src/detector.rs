@@ -12,6 +12,9 @@ use crate::letterbox::Letterbox;
 use crate::net::Network;
 use crate::weights::DetectorWeights;
 
+/// Network input sides the detector accepts, pixels.
+pub const INPUT_SIDE_RANGE_PX: std::ops::RangeInclusive<usize> = 32..=4096;
+
 /// How to detect.
 #[derive(Debug, Clone)]
 pub struct DetectOptions {
@@ -89,9 +92,10 @@ impl Detector {
             ("input side", options.input_long_side_px),
             ("smallest input side", options.min_input_long_side_px),
         ] {
-            if !(32..=4096).contains(&side) {
+            if !INPUT_SIDE_RANGE_PX.contains(&side) {
+                let (lo, hi) = INPUT_SIDE_RANGE_PX.into_inner();
                 return Err(DetectError::BadInput {
-                    reason: format!("{name} {side} px: must be 32 to 4096"),
+                    reason: format!("{name} {side} px: must be {lo} to {hi}"),
                 });
             }
         }

@@ -33,5 +33,5 @@ pub mod letterbox;
 pub mod net;
 pub mod weights;
 
-pub use detector::{DetectOptions, Detection, Detector};
+pub use detector::{DetectOptions, Detection, Detector, INPUT_SIDE_RANGE_PX};
 pub use error::DetectError;

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
-use gaugebot_detect::{DetectOptions, Detection, Detector};
+use gaugebot_detect::{DetectOptions, Detection, Detector, INPUT_SIDE_RANGE_PX};
 use gaugebot_read::decode::{DecodeLimits, load_rgb};
 use serde::Serialize;
 
@@ -167,8 +167,9 @@ pub fn draw(image: &image::RgbImage, found: &[Detection]) -> image::RgbImage {
 /// `--input` and `--min-input` as the detector accepts them.
 pub fn check_input_sides(input: usize, min_input: usize) -> anyhow::Result<()> {
     for (flag, side) in [("--input", input), ("--min-input", min_input)] {
-        if !(32..=4096).contains(&side) {
-            anyhow::bail!("{flag} must be 32 to 4096 px (got {side})");
+        if !INPUT_SIDE_RANGE_PX.contains(&side) {
+            let (lo, hi) = INPUT_SIDE_RANGE_PX.into_inner();
+            anyhow::bail!("{flag} must be {lo} to {hi} px (got {side})");
         }
     }
     Ok(())

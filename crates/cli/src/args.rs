@@ -192,6 +192,9 @@ pub struct BenchReadArgs {
     /// Seed of the simulated images.
     #[arg(long, default_value_t = 2026)]
     pub seed: u64,
+    /// Only this paper type among the simulated cells (repeatable; default: all three).
+    #[arg(long = "gauge", value_name = "NAME", value_parser = ["paper-type1", "paper-type2", "paper-type3"])]
+    pub gauges: Vec<String>,
     /// Only the real photos.
     #[arg(long, conflicts_with = "sim_only")]
     pub real_only: bool,

@@ -284,7 +284,12 @@ pub struct AxisFit {
 /// such samples around that deepest one. The window is a strip of
 /// constant width, not an angular wedge, so a feature running parallel to the pointer (its
 /// shadow) enters it equally at every radius and cannot turn the fit. The principal axis
-/// of those samples is then refined through their rows (`refine_by_rows`).
+/// of those samples is then refined through their rows (`refine_by_rows`), each row's
+/// centre the midpoint of its run's two half-depth edges (found in a strip twice as wide),
+/// with an offset of its own for each part of the pointer in a different light
+/// ([`lighting_groups`]). Paper type 1 under the noon sun, whose bezel shades the upper
+/// part of the needle and whose needle's shadow runs beside the rest (100 views per
+/// cell): mean error 0.056 -> 0.040 of a division.
 pub fn fit_axis(
     polar: &PolarImage,
     likeness: &[f32],
@@ -298,6 +303,8 @@ pub fn fit_axis(
     let mut sx = 0.0;
     let mut sy = 0.0;
     let mut pts: Vec<(f64, f64, f64, usize)> = Vec::new();
+    let mut mids: Vec<(f64, f64, f64, usize)> = Vec::new();
+    let mut light = vec![f32::NAN; polar.radii_mm.len()];
     // The columns within a quarter turn of the ray, with the sine of their angle from it:
     // the same for every row, so the strip's test per row is one multiplication.
     let mut ahead: Vec<(usize, f64)> = (0..cols)
@@ -312,13 +319,24 @@ pub fn fit_axis(
     for (r_idx, &r) in polar.radii_mm.iter().enumerate() {
         let like = &likeness[r_idx * cols..][..cols];
         let row = &depth[r_idx * cols..][..cols];
+        // Twice as wide as the strip fitted, so that the run's edges can be found beyond it;
+        // the fitted strip is `n_lo..n_hi` of it (`ahead` is in order across the ray).
+        let wide_lo = ahead.partition_point(|&(_, sin)| r * sin < -2.0 * half_width_mm);
+        let wide_hi = ahead.partition_point(|&(_, sin)| r * sin <= 2.0 * half_width_mm);
+        let wide = &ahead[wide_lo..wide_hi.max(wide_lo)];
+        let n_lo = wide.partition_point(|&(_, sin)| r * sin < -half_width_mm);
+        let n_hi = wide.partition_point(|&(_, sin)| r * sin <= half_width_mm);
         strip.clear();
-        strip.extend(
-            ahead
-                .iter()
-                .filter(|&&(_, sin)| (r * sin).abs() <= half_width_mm)
-                .map(|&(c, _)| c),
-        );
+        strip.extend(wide.iter().map(|&(c, _)| c));
+        // The face's light beside the pointer: the brighter end of the wide strip.
+        let ends = [strip.first(), strip.last()]
+            .into_iter()
+            .flatten()
+            .filter_map(|&c| polar.at(r_idx, c).map(luma))
+            .fold(f32::NAN, f32::max);
+        if ends.is_finite() {
+            light[r_idx] = ends;
+        }
         // Each row counts what stands above half its deepest sample (the pointer's width
         // at half its contrast): a pointer's shadow, fainter than the pointer and beside
         // it, is left out instead of pulling the axis its way.
@@ -326,8 +344,7 @@ pub fn fit_axis(
         // or a tick beside the pointer, even one as deep, is another run and stays out (160
         // simulated views per type: mean error 0.059 / 0.008 / 0.016 -> 0.057 / 0.007 /
         // 0.015 divisions, type 3's p95 0.069 -> 0.055).
-        let Some(deepest) =
-            (0..strip.len()).max_by(|&a, &b| row[strip[a]].total_cmp(&row[strip[b]]))
+        let Some(deepest) = (n_lo..n_hi).max_by(|&a, &b| row[strip[a]].total_cmp(&row[strip[b]]))
         else {
             continue;
         };
@@ -340,7 +357,8 @@ pub fn fit_axis(
         while hi < strip.len() && row[strip[hi]] > half {
             hi += 1;
         }
-        for &c in &strip[lo..hi] {
+        let fitted = pts.len();
+        for &c in &strip[lo.max(n_lo)..hi.min(n_hi)] {
             if like[c] < min_likeness {
                 continue;
             }
@@ -357,6 +375,23 @@ pub fn fit_axis(
             sx += w * x;
             sy += w * y;
             pts.push((x, y, w, r_idx));
+        }
+        // The run's two edges where the depth crosses the half, to a fraction of a sample:
+        // their midpoint is where a shadow translated beside the needle (a parallel band,
+        // merged with it at this resolution) moves the row's centre as much at every
+        // radius, whatever its darkness, so it cannot turn the axis.
+        if pts.len() > fitted && lo > 0 && hi < strip.len() {
+            let cross = |below: usize, above: usize| {
+                let (db, da) = (row[strip[below]], row[strip[above]]);
+                let t = ((half - db) / (da - db)).clamp(0.0, 1.0) as f64;
+                let ab = polar.angle_deg(strip[below] as f64);
+                let aa = polar.angle_deg(strip[above] as f64);
+                ab + t * wrap_deg(aa - ab)
+            };
+            let left = cross(lo - 1, lo);
+            let right = cross(hi, hi - 1);
+            let mid = (left + 0.5 * wrap_deg(right - left)).to_radians();
+            mids.push((r * mid.sin(), -r * mid.cos(), 1.0, r_idx));
         }
     }
     if pts.len() < 6 || sw <= 0.0 {
@@ -378,7 +413,12 @@ pub fn fit_axis(
     } else {
         (dx, dy)
     };
-    let ((mx, my), (dx, dy)) = refine_by_rows(&pts, polar.radii_mm.len(), (mx, my), (dx, dy));
+    // The rows' centres: the midpoints of their edges where there are enough, else the
+    // depth-weighted centroids.
+    let centres = if mids.len() >= 6 { &mids } else { &pts };
+    let groups = lighting_groups(&light);
+    let ((mx, my), (dx, dy)) =
+        refine_by_rows(centres, polar.radii_mm.len(), (mx, my), (dx, dy), &groups);
     let mut resid2 = 0.0;
     let mut spread2 = 0.0;
     for &(x, y, w, _) in &pts {
@@ -412,6 +452,7 @@ fn refine_by_rows(
     rows: usize,
     point: (f64, f64),
     direction: (f64, f64),
+    groups: &[u8],
 ) -> ((f64, f64), (f64, f64)) {
     let (mx, my) = point;
     let (dx, dy) = direction;
@@ -425,17 +466,33 @@ fn refine_by_rows(
         s[1] += w * along;
         s[2] += w * across;
     }
-    let centroids: Vec<(f64, f64, f64)> = sums
+    // (along, across, weight, lighting group) per row.
+    let centroids: Vec<(f64, f64, f64, u8)> = sums
         .iter()
-        .filter(|s| s[0] > 0.0)
-        .map(|s| (s[1] / s[0], s[2] / s[0], s[0]))
+        .enumerate()
+        .filter(|(_, s)| s[0] > 0.0)
+        .map(|(r, s)| {
+            (
+                s[1] / s[0],
+                s[2] / s[0],
+                s[0],
+                groups.get(r).copied().unwrap_or(0),
+            )
+        })
         .collect();
     if centroids.len() < 4 {
         return (point, direction);
     }
-    // across = c0 + c1 * along: Siegel's repeated median first (it ignores up to half the
-    // rows, where least squares would bend toward a numeral), then weighted least squares
-    // with Tukey's biweight about it.
+    let n_groups = centroids
+        .iter()
+        .map(|p| p.3 as usize + 1)
+        .max()
+        .unwrap_or(1);
+    // across = c0[group] + c1 * along: one direction, an offset per lighting group (a
+    // pointer's shadow shifts its rows where the sun reaches the face and not where the
+    // bezel shades it). Siegel's repeated median first (it ignores up to half the rows,
+    // where least squares would bend toward a numeral), pairs within a group, then
+    // weighted least squares with Tukey's biweight about it.
     // NaN for no values, and NaNs are left out.
     let median = |v: Vec<f64>| {
         let mut v: Vec<f64> = v.into_iter().filter(|x| !x.is_nan()).collect();
@@ -445,55 +502,129 @@ fn refine_by_rows(
     let mut c1 = median(
         centroids
             .iter()
-            .map(|&(ai, ci, _)| {
+            .map(|&(ai, ci, _, gi)| {
                 median(
                     centroids
                         .iter()
-                        .filter(|&&(aj, _, _)| (aj - ai).abs() > 1e-9)
-                        .map(|&(aj, cj, _)| (cj - ci) / (aj - ai))
+                        .filter(|&&(aj, _, _, gj)| gj == gi && (aj - ai).abs() > 1e-9)
+                        .map(|&(aj, cj, _, _)| (cj - ci) / (aj - ai))
                         .collect(),
                 )
             })
             .collect(),
     );
-    let mut c0 = median(centroids.iter().map(|&(a, c, _)| c - c1 * a).collect());
-    if !(c0.is_finite() && c1.is_finite()) {
+    let mut c0 = vec![0.0f64; n_groups];
+    for (g, c0g) in c0.iter_mut().enumerate() {
+        *c0g = median(
+            centroids
+                .iter()
+                .filter(|p| p.3 as usize == g)
+                .map(|&(a, c, _, _)| c - c1 * a)
+                .collect(),
+        );
+        if c0g.is_nan() {
+            *c0g = 0.0;
+        }
+    }
+    if !(c0.iter().all(|v| v.is_finite()) && c1.is_finite()) {
         return (point, direction);
     }
     // The scale from the robust start (1.4826 MAD), kept fixed: re-estimated about a
     // bent fit it grows and lets the numeral back in. Floored so that an exact fit does
     // not reject sub-pixel noise.
-    let residual = |c0: f64, c1: f64, &(a, c, _): &(f64, f64, f64)| (c - c0 - c1 * a).abs();
+    let residual = |c0: &[f64], c1: f64, &(a, c, _, g): &(f64, f64, f64, u8)| {
+        (c - c0[g as usize] - c1 * a).abs()
+    };
     let scale =
-        (1.4826 * median(centroids.iter().map(|p| residual(c0, c1, p)).collect())).max(0.02);
+        (1.4826 * median(centroids.iter().map(|p| residual(&c0, c1, p)).collect())).max(0.02);
     let cut = 4.685 * scale;
     let mut tukey = vec![1.0f64; centroids.len()];
     for _ in 0..4 {
         for (t, p) in tukey.iter_mut().zip(&centroids) {
-            let u = residual(c0, c1, p) / cut;
+            let u = residual(&c0, c1, p) / cut;
             *t = if u < 1.0 { (1.0 - u * u).powi(2) } else { 0.0 };
         }
-        let (mut s0, mut sa, mut sc, mut saa, mut sac) = (0.0, 0.0, 0.0, 0.0, 0.0);
-        for (&(a, c, w), &t) in centroids.iter().zip(&tukey) {
+        // Per group: sums of weight, along, across, along^2, along * across.
+        let mut sums = vec![[0.0f64; 5]; n_groups];
+        for (&(a, c, w, g), &t) in centroids.iter().zip(&tukey) {
             let w = w * t;
-            s0 += w;
-            sa += w * a;
-            sc += w * c;
-            saa += w * a * a;
-            sac += w * a * c;
+            let s = &mut sums[g as usize];
+            s[0] += w;
+            s[1] += w * a;
+            s[2] += w * c;
+            s[3] += w * a * a;
+            s[4] += w * a * c;
         }
-        let det = s0 * saa - sa * sa;
-        if s0 <= 0.0 || det.abs() < 1e-12 {
+        // The slope from the within-group scatter, each group about its own means.
+        let (mut num, mut den) = (0.0, 0.0);
+        for s in sums.iter().filter(|s| s[0] > 0.0) {
+            num += s[4] - s[1] * s[2] / s[0];
+            den += s[3] - s[1] * s[1] / s[0];
+        }
+        if den.abs() < 1e-12 {
             return (point, direction);
         }
-        c1 = (s0 * sac - sa * sc) / det;
-        c0 = (sc - c1 * sa) / s0;
+        c1 = num / den;
+        for (c0g, s) in c0.iter_mut().zip(&sums) {
+            if s[0] > 0.0 {
+                *c0g = (s[2] - c1 * s[1]) / s[0];
+            }
+        }
     }
+    // The line's point: the offset of the group with the most weight.
+    let main = (0..n_groups)
+        .max_by(|&a, &b| {
+            let w = |g: usize| {
+                centroids
+                    .iter()
+                    .filter(|p| p.3 as usize == g)
+                    .map(|p| p.2)
+                    .sum::<f64>()
+            };
+            w(a).total_cmp(&w(b))
+        })
+        .unwrap_or(0);
+    let c0 = c0[main];
     let norm = (1.0 + c1 * c1).sqrt();
     // The new direction turns by atan(c1) toward the across axis (-dy, dx).
     let (ndx, ndy) = ((dx - c1 * dy) / norm, (dy + c1 * dx) / norm);
     let (nmx, nmy) = (mx - c0 * dy, my + c0 * dx);
     ((nmx, nmy), (ndx, ndy))
+}
+
+/// Splits the rows by the light on the face beside the pointer: two groups when a shadow's
+/// edge (the bezel's, under a low sun) crosses the pointer, so that its brighter and darker
+/// rows differ by more than a quarter, else one. NaN rows go to group 0.
+fn lighting_groups(light: &[f32]) -> Vec<u8> {
+    let values: Vec<f32> = light.iter().copied().filter(|v| v.is_finite()).collect();
+    let mut groups = vec![0u8; light.len()];
+    if values.len() < 8 {
+        return groups;
+    }
+    let cut = otsu_threshold(&values);
+    let (mut lo, mut nlo, mut hi, mut nhi) = (0.0f32, 0usize, 0.0f32, 0usize);
+    for &v in &values {
+        if v > cut {
+            hi += v;
+            nhi += 1;
+        } else {
+            lo += v;
+            nlo += 1;
+        }
+    }
+    if nlo < 3 || nhi < 3 {
+        return groups;
+    }
+    let (lo, hi) = (lo / nlo as f32, hi / nhi as f32);
+    if hi < 1.25 * lo.max(1e-3) {
+        return groups;
+    }
+    for (g, &v) in groups.iter_mut().zip(light) {
+        if v.is_finite() && v > cut {
+            *g = 1;
+        }
+    }
+    groups
 }
 
 /// An angle difference wrapped to `(-180, 180]`.
@@ -687,6 +818,56 @@ mod tests {
             let err = wrap_deg(fit.angle_deg - angle).abs();
             assert!(err < 0.05, "{angle}: axis off by {err:.3} deg");
         }
+    }
+
+    /// A needle 0.6 mm wide at `angle` that runs out of the sun into the bezel's shadow at
+    /// 28 mm: where the sun reaches the face, the needle's own shadow touches it on its
+    /// clockwise side (0.5 mm wide, deeper than half the needle's contrast, so one dark
+    /// band with it); in the bezel's shadow the face is darker and the needle casts none.
+    fn needle_into_the_bezels_shadow(angle: f64) -> PolarImage {
+        let radii = (0..24).map(|i| 14.0 + i as f64 * 1.0).collect();
+        face_about(angle, radii, |r, along, across| {
+            let lit = r <= 28.0;
+            if along > 0.0 && across.abs() < 0.3 {
+                0.1
+            } else if lit && along > 0.0 && (0.3..0.8).contains(&across) {
+                0.4
+            } else if lit {
+                0.9
+            } else {
+                0.35
+            }
+        })
+    }
+
+    #[test]
+    fn a_shadow_on_part_of_the_needle_does_not_turn_its_axis() {
+        for (angle, coarse_off) in [(10.0, 0.4), (130.0, -0.4), (250.0, 0.3)] {
+            let polar = needle_into_the_bezels_shadow(angle);
+            let like = likeness(&polar, PointerContrast::Dark, 6.0);
+            let depth = depths(&polar, PointerContrast::Dark, 6.0);
+            let fit = fit_axis(&polar, &like, &depth, angle + coarse_off, 1.0, 0.3).unwrap();
+            let err = wrap_deg(fit.angle_deg - angle).abs();
+            assert!(err < 0.05, "{angle}: axis off by {err:.3} deg");
+        }
+    }
+
+    #[test]
+    fn rows_split_by_light_only_when_it_differs() {
+        let even = [0.8f32, 0.82, 0.79, 0.81, 0.8, 0.78, 0.83, 0.8, 0.8, 0.79];
+        assert!(lighting_groups(&even).iter().all(|&g| g == 0));
+        let mut split = vec![0.85f32; 8];
+        split.extend([0.3f32; 6]);
+        split.push(f32::NAN);
+        let g = lighting_groups(&split);
+        assert_eq!(&g[..8], &[1; 8], "the sunlit rows");
+        assert_eq!(
+            &g[8..],
+            &[0; 7],
+            "the shaded rows, and the row without light"
+        );
+        // Too few rows to tell.
+        assert!(lighting_groups(&split[4..10]).iter().all(|&g| g == 0));
     }
 
     #[test]

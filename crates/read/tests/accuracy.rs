@@ -18,8 +18,9 @@ struct Tally {
 
 fn read_simulated(
     name: &str,
-    seeds: std::ops::Range<u64>,
+    seeds: impl IntoIterator<Item = u64>,
     lighting: Option<LightingScene>,
+    gauge_height_m: Option<f64>,
 ) -> Tally {
     let spec = gaugebot_gauge::builtin(name).unwrap();
     let reader = Reader::new(spec.clone(), ReadOptions::default()).unwrap();
@@ -35,6 +36,7 @@ fn read_simulated(
             lighting,
             occlusion: Some(Occlusion::None),
             distance_m: Some(2.5),
+            gauge_height_m,
             ..SceneRequest::default()
         };
         let frame = render_frame(seed, &request, &RenderOptions::default()).unwrap();
@@ -67,7 +69,7 @@ fn simulated_paper_types_read_within_a_fraction_of_a_division() {
         ("paper-type2", 0.02),
         ("paper-type3", 0.045),
     ] {
-        let t = read_simulated(name, 100..112, None);
+        let t = read_simulated(name, 100..112, None, None);
         assert_eq!(t.wrong_but_ok, 0, "{name}: a wrong reading was reported ok");
         assert!(t.unread <= 1, "{name}: {} of 12 unread", t.unread);
         let m = mean(&t.errors_div);
@@ -115,6 +117,28 @@ fn real_water_meter_dials_read_near_their_labels() {
     assert!(mae < 0.11, "MAE {mae:.3} dial units");
     assert!(within >= 90, "{within} of 100 within 0.2 dial units");
     assert_eq!(wrong_ok, 0, "{wrong_ok} wrong readings reported ok");
+}
+
+/// Paper type 1 under the noon and the afternoon sun (the first 12 views of `gaugebot bench
+/// read`'s cells): the bezel shades part of the needle and the needle's shadow runs beside
+/// the rest, which turned the needle's fit (mean 0.052 / 0.043 divisions on these views
+/// before each row's centre came from its edges and each light from its own offset; 0.034
+/// / 0.023 now).
+#[test]
+fn type1_reads_under_the_sun_within_a_small_fraction_of_a_division() {
+    for (cell, lighting) in [(2u64, LightingScene::Noon), (3, LightingScene::Afternoon)] {
+        let seeds = (0..12).map(|i| 2026 ^ (cell << 32 | i));
+        let t = read_simulated("paper-type1", seeds, Some(lighting), Some(1.3));
+        assert_eq!(
+            t.wrong_but_ok, 0,
+            "{lighting:?}: a wrong reading was reported ok"
+        );
+        assert_eq!(t.unread, 0, "{lighting:?}: {} of 12 unread", t.unread);
+        let m = mean(&t.errors_div);
+        assert!(m < 0.04, "{lighting:?}: mean error {m:.3} divisions");
+        let max = t.errors_div.iter().copied().fold(0.0, f64::max);
+        assert!(max < 0.15, "{lighting:?}: max error {max:.3} divisions");
+    }
 }
 
 /// Gauges turned 30 degrees away from the camera: the template match (a similarity) misses

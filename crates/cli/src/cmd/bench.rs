@@ -89,7 +89,13 @@ pub fn read(args: &BenchReadArgs) -> anyhow::Result<()> {
         timings_real_dials: Vec::new(),
     };
     if !args.real_only {
-        let types = ["paper-type1", "paper-type2", "paper-type3"];
+        // Seeds follow each type's place among all three, so a cell's views are the same
+        // whether or not `--gauge` picks it out.
+        let types: Vec<(usize, &str)> = ["paper-type1", "paper-type2", "paper-type3"]
+            .into_iter()
+            .enumerate()
+            .filter(|(_, t)| args.gauges.is_empty() || args.gauges.iter().any(|g| g == t))
+            .collect();
         let mut cells: Vec<(String, Option<LightingScene>, f64)> = Vec::new();
         for l in LightingScene::ALL {
             cells.push((format!("{} 1.3 m", l.name()), Some(l), 1.3));
@@ -100,7 +106,7 @@ pub fn read(args: &BenchReadArgs) -> anyhow::Result<()> {
         // Each view counts twice on the bar: once rendered, once read.
         let total = 2 * types.len() * cells.len() * args.count;
         let bar = progress(total as u64, args.quiet);
-        for (t_idx, name) in types.iter().enumerate() {
+        for &(t_idx, name) in &types {
             let spec = gaugebot_gauge::builtin(name)?;
             let reader = Reader::new(spec.clone(), ReadOptions::default())?;
             for (c_idx, (label, lighting, height)) in cells.iter().enumerate() {

@@ -175,6 +175,11 @@ pub struct BenchDetectArgs {
     /// Write the ROC curve here.
     #[arg(long, value_name = "PNG", default_value = "docs/detect-roc.png")]
     pub roc_png: PathBuf,
+    /// Write every frame with a missed gauge or a false positive (at the score threshold)
+    /// here, boxes drawn (green found, red missed, orange false, grey not counted), with
+    /// `failures.jsonl` listing them.
+    #[arg(long, value_name = "DIR")]
+    pub failures: Option<PathBuf>,
     /// Hide the progress bar.
     #[arg(long)]
     pub quiet: bool,

@@ -34,8 +34,8 @@ pub struct FrameResult {
 pub struct FrameMatch {
     /// Matched gauges, one flag per truth.
     pub found: Vec<bool>,
-    /// False positives.
-    pub false_positives: usize,
+    /// The false positives, box and score, by falling score.
+    pub false_alarms: Vec<(BoxPx, f32)>,
 }
 
 /// Matches the detections scoring at least `min_score` to the truth.
@@ -47,14 +47,14 @@ pub fn match_frame(frame: &FrameResult, min_score: f32) -> FrameMatch {
         .collect();
     dets.sort_by(|a, b| b.1.total_cmp(&a.1));
     let mut found = vec![false; frame.truths.len()];
-    let mut false_positives = 0;
-    for (bbox, _) in dets {
+    let mut false_alarms = Vec::new();
+    for &(bbox, score) in dets {
         let best = frame
             .truths
             .iter()
             .enumerate()
             .filter(|(i, _)| !found[*i])
-            .map(|(i, t)| (i, iou(bbox, &t.bbox)))
+            .map(|(i, t)| (i, iou(&bbox, &t.bbox)))
             .max_by(|a, b| a.1.total_cmp(&b.1));
         match best {
             Some((i, v)) if v >= MATCH_IOU => found[i] = true,
@@ -65,16 +65,16 @@ pub fn match_frame(frame: &FrameResult, min_score: f32) -> FrameMatch {
                 let on_difficult = frame
                     .truths
                     .iter()
-                    .any(|t| t.difficult && iou(bbox, &t.bbox) >= MATCH_IOU);
+                    .any(|t| t.difficult && iou(&bbox, &t.bbox) >= MATCH_IOU);
                 if !on_difficult {
-                    false_positives += 1;
+                    false_alarms.push((bbox, score));
                 }
             }
         }
     }
     FrameMatch {
         found,
-        false_positives,
+        false_alarms,
     }
 }
 
@@ -124,7 +124,7 @@ pub fn counts_at(frames: &[FrameResult], threshold: f32) -> Counts {
                 found += usize::from(*hit);
             }
         }
-        fp += m.false_positives;
+        fp += m.false_alarms.len();
     }
     Counts {
         found,
@@ -195,7 +195,7 @@ mod tests {
             detections: vec![
                 (b(0.0, 0.0, 10.0), 0.9),
                 (b(1.0, 0.0, 10.0), 0.8),   // duplicate of the first: false
-                (b(100.0, 0.0, 10.0), 0.7), // nothing there: false
+                (b(100.0, 0.0, 10.0), 0.7), // on the difficult gauge: neither
                 (b(51.0, 50.0, 10.0), 0.4), // hits the second gauge, below 0.5
             ],
             truths: vec![
@@ -217,8 +217,9 @@ mod tests {
         // The difficult gauge is matched (so not a false alarm) but never counted.
         assert_eq!(m.found, vec![true, false, true]);
         assert_eq!(
-            m.false_positives, 1,
-            "the box on the difficult gauge is no false alarm"
+            m.false_alarms,
+            vec![(b(1.0, 0.0, 10.0), 0.8)],
+            "the duplicate is false, the box on the difficult gauge no false alarm"
         );
         let m = match_frame(&frame, 0.0);
         assert_eq!(m.found, vec![true, true, true]);

@@ -8,8 +8,10 @@ use std::time::Instant;
 
 use anyhow::Context;
 use gaugebot_detect::baseline::{HogSvmDetector, HogSvmOptions};
-use gaugebot_detect::boxes::BoxPx;
-use gaugebot_detect::eval::{FrameResult, GroundTruth, Roc, counts_at, point_at, roc};
+use gaugebot_detect::boxes::{BoxPx, iou};
+use gaugebot_detect::eval::{
+    FrameResult, GroundTruth, MATCH_IOU, Roc, counts_at, match_frame, point_at, roc,
+};
 use gaugebot_detect::{DetectOptions, Detection, Detector};
 use gaugebot_read::decode::{DecodeLimits, load_rgb};
 use gaugebot_sim::dataset::{DatasetConfig, Task, image_request};
@@ -19,6 +21,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use super::bench::{default_data_dir, progress, quantile};
+use super::detect::draw_box;
 use crate::args::BenchDetectArgs;
 
 /// Design families the committed detector was trained on; the others are held out.
@@ -217,6 +220,17 @@ pub fn run(args: &BenchDetectArgs) -> anyhow::Result<()> {
     hits.extend(real_rows(&detector, &data_dir, threshold)?);
     let composites = composite_frames(&data_dir, &seen, n / 4, args.quiet)?;
     let results = run_detector(&detector, &composites).results;
+    if let Some(dir) = &args.failures {
+        write_failures(
+            dir,
+            &[
+                ("training-designs", &seen_frames, &seen_results),
+                ("held-out-designs", &unseen_frames, &unseen_results),
+                ("real-in-wide-views", &composites, &results),
+            ],
+            threshold,
+        )?;
+    }
     hits.push(hit_row(
         "real gauges in wide views",
         &results,
@@ -303,6 +317,97 @@ pub fn run(args: &BenchDetectArgs) -> anyhow::Result<()> {
         println!("\nROC curve: {}", args.roc_png.display());
     }
     Ok(())
+}
+
+/// One frame of `--failures`: what was missed and what was false.
+#[derive(Serialize)]
+struct FailureLine {
+    file: String,
+    set: String,
+    frame: usize,
+    missed: Vec<MissedGauge>,
+    false_alarms: Vec<FalseAlarm>,
+}
+
+#[derive(Serialize)]
+struct MissedGauge {
+    bbox_px: [f32; 4],
+    /// The best score of a detection overlapping it by IoU 0.5, if any (below the threshold).
+    best_score: Option<f32>,
+}
+
+#[derive(Serialize)]
+struct FalseAlarm {
+    bbox_px: [f32; 4],
+    score: f32,
+}
+
+/// Writes each frame of `sets` with a miss or a false positive at `threshold`, annotated,
+/// and `failures.jsonl` listing them.
+fn write_failures(
+    dir: &Path,
+    sets: &[(&str, &[TestFrame], &[FrameResult])],
+    threshold: f32,
+) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let mut lines = String::new();
+    for &(set, frames, results) in sets {
+        for (i, (frame, result)) in frames.iter().zip(results).enumerate() {
+            let m = match_frame(result, threshold);
+            let missed: Vec<&GroundTruth> = result
+                .truths
+                .iter()
+                .zip(&m.found)
+                .filter(|(t, hit)| !t.difficult && !**hit)
+                .map(|(t, _)| t)
+                .collect();
+            if missed.is_empty() && m.false_alarms.is_empty() {
+                continue;
+            }
+            let mut image = frame.image.clone();
+            for (t, hit) in result.truths.iter().zip(&m.found) {
+                let colour = match (t.difficult, hit) {
+                    (true, _) => image::Rgb([150, 150, 150]),
+                    (false, true) => image::Rgb([40, 255, 60]),
+                    (false, false) => image::Rgb([255, 30, 30]),
+                };
+                draw_box(&mut image, &t.bbox, colour);
+            }
+            for (b, _) in &m.false_alarms {
+                draw_box(&mut image, b, image::Rgb([255, 150, 0]));
+            }
+            let file = format!("{set}-{i:04}.png");
+            super::save_image(&image, &dir.join(&file))?;
+            let line = FailureLine {
+                file,
+                set: set.into(),
+                frame: i,
+                missed: missed
+                    .iter()
+                    .map(|t| MissedGauge {
+                        bbox_px: t.bbox.xywh(),
+                        best_score: result
+                            .detections
+                            .iter()
+                            .filter(|(b, _)| iou(b, &t.bbox) >= MATCH_IOU)
+                            .map(|d| d.1)
+                            .reduce(f32::max),
+                    })
+                    .collect(),
+                false_alarms: m
+                    .false_alarms
+                    .iter()
+                    .map(|(b, score)| FalseAlarm {
+                        bbox_px: b.xywh(),
+                        score: *score,
+                    })
+                    .collect(),
+            };
+            lines.push_str(&serde_json::to_string(&line)?);
+            lines.push('\n');
+        }
+    }
+    super::write_text(&dir.join("failures.jsonl"), &lines)
 }
 
 /// The type the detector gives each counted gauge it finds at `threshold` (matched by an
@@ -979,5 +1084,62 @@ mod tests {
                 found[2]
             );
         }
+    }
+
+    /// A frame with a missed gauge and a false alarm is written and listed, with the right
+    /// boxes drawn in the right colours; a clean frame is not written.
+    #[test]
+    fn failures_are_drawn_and_listed() {
+        let dir = std::env::temp_dir().join(format!("gaugebot-failures-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let frame = || TestFrame {
+            image: RgbImage::from_pixel(100, 80, image::Rgb([0, 0, 0])),
+            truths: Vec::new(),
+        };
+        let found = BoxPx::from_xywh([5.0, 5.0, 20.0, 20.0]);
+        let missed = BoxPx::from_xywh([60.0, 40.0, 30.0, 30.0]);
+        let false_box = BoxPx::from_xywh([40.0, 10.0, 10.0, 10.0]);
+        let truth = |bbox| GroundTruth {
+            bbox,
+            difficult: false,
+        };
+        let failing = FrameResult {
+            detections: vec![
+                (found, 0.9),
+                (false_box, 0.7),
+                // Overlaps the missed gauge, below the threshold.
+                (BoxPx::from_xywh([62.0, 41.0, 30.0, 30.0]), 0.3),
+            ],
+            truths: vec![truth(found), truth(missed)],
+        };
+        let clean = FrameResult {
+            detections: vec![(found, 0.9)],
+            truths: vec![truth(found)],
+        };
+        let frames = [frame(), frame()];
+        write_failures(&dir, &[("sim", &frames, &[failing, clean])], 0.5).unwrap();
+        let text = std::fs::read_to_string(dir.join("failures.jsonl")).unwrap();
+        let lines: Vec<serde_json::Value> = text
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+        assert_eq!(lines.len(), 1, "only the failing frame: {text}");
+        assert_eq!(lines[0]["file"], "sim-0000.png");
+        assert_eq!(
+            lines[0]["missed"][0]["bbox_px"],
+            serde_json::json!([60.0, 40.0, 30.0, 30.0])
+        );
+        assert!((lines[0]["missed"][0]["best_score"].as_f64().unwrap() - 0.3).abs() < 1e-6);
+        assert_eq!(
+            lines[0]["false_alarms"][0]["bbox_px"],
+            serde_json::json!([40.0, 10.0, 10.0, 10.0])
+        );
+        let drawn = image::open(dir.join("sim-0000.png")).unwrap().to_rgb8();
+        assert_eq!(drawn.get_pixel(5, 15).0, [40, 255, 60], "found: green");
+        assert_eq!(drawn.get_pixel(60, 55).0, [255, 30, 30], "missed: red");
+        assert_eq!(drawn.get_pixel(40, 15).0, [255, 150, 0], "false: orange");
+        assert_eq!(drawn.get_pixel(30, 60).0, [0, 0, 0], "elsewhere untouched");
+        assert!(!dir.join("sim-0001.png").exists());
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
+use gaugebot_detect::boxes::BoxPx;
 use gaugebot_detect::{DetectOptions, Detection, Detector, INPUT_SIDE_RANGE_PX};
 use gaugebot_read::decode::{DecodeLimits, load_rgb};
 use serde::Serialize;
@@ -139,29 +140,39 @@ fn json_of(d: &Detection) -> JsonDetection {
     }
 }
 
-/// The image with each detection's box and label drawn.
+/// The image with each detection's box drawn.
 pub fn draw(image: &image::RgbImage, found: &[Detection]) -> image::RgbImage {
     let mut out = image.clone();
     for d in found {
-        let b = d.bbox_px;
-        let colour = image::Rgb([40, 255, 60]);
-        let (x0, y0) = (b.x.max(0.0) as u32, b.y.max(0.0) as u32);
-        let x1 = ((b.x + b.w) as u32).min(out.width().saturating_sub(1));
-        let y1 = ((b.y + b.h) as u32).min(out.height().saturating_sub(1));
-        for t in 0..2u32 {
-            for x in x0..=x1 {
-                for y in [y0.saturating_add(t).min(y1), y1.saturating_sub(t).max(y0)] {
-                    out.put_pixel(x, y, colour);
-                }
+        draw_box(&mut out, &d.bbox_px, image::Rgb([40, 255, 60]));
+    }
+    out
+}
+
+/// Draws a box's outline, two pixels wide, clipped to the image.
+pub fn draw_box(out: &mut image::RgbImage, b: &BoxPx, colour: image::Rgb<u8>) {
+    if out.width() == 0 || out.height() == 0 {
+        return;
+    }
+    let (x_max, y_max) = (out.width() - 1, out.height() - 1);
+    // A box wholly outside leaves the ranges empty.
+    let (x0, y0) = (b.x.max(0.0) as u32, b.y.max(0.0) as u32);
+    let (x1, y1) = (
+        ((b.x + b.w) as u32).min(x_max),
+        ((b.y + b.h) as u32).min(y_max),
+    );
+    for t in 0..2u32 {
+        for x in x0..=x1 {
+            for y in [y0.saturating_add(t).min(y1), y1.saturating_sub(t).max(y0)] {
+                out.put_pixel(x, y, colour);
             }
-            for y in y0..=y1 {
-                for x in [x0.saturating_add(t).min(x1), x1.saturating_sub(t).max(x0)] {
-                    out.put_pixel(x, y, colour);
-                }
+        }
+        for y in y0..=y1 {
+            for x in [x0.saturating_add(t).min(x1), x1.saturating_sub(t).max(x0)] {
+                out.put_pixel(x, y, colour);
             }
         }
     }
-    out
 }
 
 /// `--input` and `--min-input` as the detector accepts them.

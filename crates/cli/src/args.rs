@@ -198,7 +198,7 @@ pub struct BenchReadArgs {
     #[arg(long, default_value_t = 2026)]
     pub seed: u64,
     /// Only this paper type among the simulated cells (repeatable; default: all three).
-    #[arg(long = "gauge", value_name = "NAME", value_parser = ["paper-type1", "paper-type2", "paper-type3"])]
+    #[arg(long = "gauge", value_name = "NAME", value_parser = crate::cmd::bench::PAPER_TYPES)]
     pub gauges: Vec<String>,
     /// Only the real photos.
     #[arg(long, conflicts_with = "sim_only")]

@@ -71,6 +71,9 @@ struct Report {
     timings_real_dials: Vec<StageTime>,
 }
 
+/// The built-in types of the seed paper, whose conditions the benchmark simulates.
+pub const PAPER_TYPES: [&str; 3] = ["paper-type1", "paper-type2", "paper-type3"];
+
 /// Runs the benchmark on one core and prints the table (or JSON).
 pub fn read(args: &BenchReadArgs) -> anyhow::Result<()> {
     let pool = rayon::ThreadPoolBuilder::new()
@@ -91,7 +94,7 @@ pub fn read(args: &BenchReadArgs) -> anyhow::Result<()> {
     if !args.real_only {
         // Seeds follow each type's place among all three, so a cell's views are the same
         // whether or not `--gauge` picks it out.
-        let types: Vec<(usize, &str)> = ["paper-type1", "paper-type2", "paper-type3"]
+        let types: Vec<(usize, &str)> = PAPER_TYPES
             .into_iter()
             .enumerate()
             .filter(|(_, t)| args.gauges.is_empty() || args.gauges.iter().any(|g| g == t))

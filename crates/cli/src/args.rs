@@ -342,6 +342,10 @@ pub struct SceneArgs {
     /// Gauge type (default: a random design).
     #[command(flatten)]
     pub source: GaugeSource,
+    /// Design families a random gauge is drawn from when no type is given, comma-separated
+    /// (default: every family).
+    #[arg(long, value_delimiter = ',')]
+    pub families: Vec<String>,
     /// Value the gauge shows (default: drawn from the seed).
     #[arg(long, allow_negative_numbers = true)]
     pub value: Option<f64>,

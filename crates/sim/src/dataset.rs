@@ -101,6 +101,7 @@ pub fn image_request(config: &DatasetConfig, index: usize) -> (u64, SceneRequest
             } else {
                 0
             };
+            request.extra_families = config.families.clone();
         }
         Task::Read => {
             request.view = View::Zoomed;

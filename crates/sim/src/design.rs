@@ -33,17 +33,22 @@ pub enum DesignFamily {
     Thermometer,
     /// Aged or coloured faces (cream, yellow, light blue) with serif fonts.
     Vintage,
+    /// Printed meter dials without a bezel (the sub-dials of water and gas meters): a full
+    /// turn 0-10, big numerals, a red teardrop or needle, nothing around the face but a thin
+    /// printed circle or a flush edge.
+    MeterDial,
 }
 
 impl DesignFamily {
     /// Every family.
-    pub const ALL: [DesignFamily; 6] = [
+    pub const ALL: [DesignFamily; 7] = [
         DesignFamily::PanelMeter,
         DesignFamily::SquareMeter,
         DesignFamily::Pressure,
         DesignFamily::DarkFace,
         DesignFamily::Thermometer,
         DesignFamily::Vintage,
+        DesignFamily::MeterDial,
     ];
 
     /// Kebab-case name.
@@ -55,6 +60,7 @@ impl DesignFamily {
             DesignFamily::DarkFace => "dark-face",
             DesignFamily::Thermometer => "thermometer",
             DesignFamily::Vintage => "vintage",
+            DesignFamily::MeterDial => "meter-dial",
         }
     }
 
@@ -91,6 +97,9 @@ const RANGES: [(f64, f64, f64, &str); 12] = [
 
 /// A random gauge design of `family`; `name` becomes the spec's name.
 pub fn random_design(family: DesignFamily, rng: &mut Rng, name: &str) -> GaugeSpec {
+    if family == DesignFamily::MeterDial {
+        return random_meter_dial(rng, name);
+    }
     let (max, minor, major, unit) = *rng.pick(&RANGES);
     let (max, minor, major, unit) = if family == DesignFamily::Thermometer {
         let (m, mi, ma) = *rng.pick(&[(120.0, 2.0, 20.0), (50.0, 1.0, 10.0), (200.0, 5.0, 50.0)]);
@@ -314,6 +323,145 @@ pub fn random_design(family: DesignFamily, rng: &mut Rng, name: &str) -> GaugeSp
     spec
 }
 
+/// A printed meter dial: one turn 0-10 from 12 o'clock, numerals 0-9, a red pointer (a
+/// teardrop on a large hub, or a needle), and no bezel (or a hairline flush edge), so that
+/// nothing but the printed face tells it from the panel behind.
+fn random_meter_dial(rng: &mut Rng, name: &str) -> GaugeSpec {
+    let dial_diameter_mm = rng.range(40.0, 130.0);
+    let r = dial_diameter_mm / 2.0;
+    let face_color = if rng.chance(0.2) {
+        *rng.pick(&[
+            Color([214, 234, 232]),
+            Color([236, 232, 214]),
+            Color([222, 226, 232]),
+        ])
+    } else {
+        jitter_color(rng, [244, 244, 240], 10.0)
+    };
+    let ink = gray(rng, 0.0, 0.25);
+    let red = *rng.pick(&[
+        Color([224, 32, 16]),
+        Color([200, 25, 25]),
+        Color([232, 64, 40]),
+    ]);
+    let teardrop = rng.chance(0.65);
+    let pointer = if teardrop {
+        let width_mm = r * rng.range(0.3, 0.5);
+        Pointer {
+            shape: PointerShape::Tapered,
+            color: red,
+            length_mm: r * rng.range(0.6, 0.8),
+            width_mm,
+            tail_mm: 0.0,
+            tail_width_mm: width_mm,
+            hub_diameter_mm: r * rng.range(0.45, 0.7),
+            hub_color: Some(red),
+            lift_mm: r * rng.range(0.02, 0.06),
+        }
+    } else {
+        let width_mm = r * rng.range(0.03, 0.07);
+        Pointer {
+            shape: *rng.pick(&[
+                PointerShape::Tapered,
+                PointerShape::Needle,
+                PointerShape::Bar,
+            ]),
+            color: red,
+            length_mm: r * rng.range(0.7, 0.9),
+            width_mm,
+            tail_mm: r * rng.range(0.0, 0.25),
+            tail_width_mm: width_mm * rng.range(1.0, 2.0),
+            hub_diameter_mm: r * rng.range(0.1, 0.22),
+            hub_color: Some(if rng.chance(0.5) { ink } else { red }),
+            lift_mm: r * rng.range(0.02, 0.06),
+        }
+    };
+    let mut labels = Vec::new();
+    if rng.chance(0.5) {
+        let text = rng.pick(&["x0.1", "x0.01", "x0.001", "x0.0001", "x10", "x1"]);
+        labels.push(Label {
+            text: text.to_string(),
+            x_mm: r * rng.range(-0.1, 0.1),
+            y_mm: r * rng.range(0.3, 0.4) * if rng.chance(0.5) { 1.0 } else { -1.0 },
+            size_mm: r * rng.range(0.1, 0.15),
+        });
+    }
+    let minor_division = *rng.pick(&[0.2, 0.5, 0.5, 1.0]);
+    // Without a bezel the housing is only the flush body's side; with one, a hairline edge
+    // in the panel's colour or the ink's.
+    let bezel_width_mm = if rng.chance(0.5) {
+        0.0
+    } else {
+        r * rng.range(0.01, 0.05)
+    };
+    let housing_color = if rng.chance(0.6) {
+        jitter_color(rng, [225, 225, 222], 25.0)
+    } else {
+        *rng.pick(&[
+            Color([30, 30, 32]),
+            Color([60, 60, 65]),
+            Color([40, 60, 110]),
+        ])
+    };
+    GaugeSpec {
+        name: name.to_string(),
+        unit: "dial units".to_string(),
+        description: format!("random {} design", DesignFamily::MeterDial.name()),
+        dial_diameter_mm,
+        scale: Scale {
+            min: 0.0,
+            max: 10.0,
+            min_angle_deg: Some(0.0),
+            max_angle_deg: Some(360.0),
+            points: Vec::new(),
+            minor_division,
+            major_division: 1.0,
+            numerals: (0..10).map(f64::from).collect(),
+            numeral_decimals: None,
+            wraps: true,
+        },
+        pointer,
+        face: Face {
+            color: face_color,
+            tick_color: ink,
+            text_color: ink,
+            scale_radius: rng.range(0.9, 0.98),
+            major_tick_mm: r * rng.range(0.08, 0.16),
+            minor_tick_mm: r * rng.range(0.04, 0.08),
+            major_tick_width_mm: r * rng.range(0.02, 0.04),
+            minor_tick_width_mm: r * rng.range(0.01, 0.02),
+            tick_style: *rng.pick(&[
+                TickStyle::Lines,
+                TickStyle::Lines,
+                TickStyle::Wedges,
+                TickStyle::Dots,
+            ]),
+            arc: rng.chance(0.7),
+            numeral_radius: rng.range(0.6, 0.74),
+            numeral_mm: r * rng.range(0.2, 0.3),
+            font: *rng.pick(&[
+                FontFamily::Sans,
+                FontFamily::SansBold,
+                FontFamily::Condensed,
+            ]),
+            bands: Vec::new(),
+            labels,
+            second_scale: None,
+        },
+        housing: Housing {
+            shape: HousingShape::Round,
+            color: housing_color,
+            bezel_width_mm,
+            depth_mm: if bezel_width_mm > 0.0 {
+                r * rng.range(0.02, 0.06)
+            } else {
+                0.0
+            },
+        },
+        template: Template::Drawn,
+    }
+}
+
 /// Second-scale units per main unit for the units that come in pairs on real dials.
 fn second_unit_factor(rng: &mut Rng, unit: &str) -> f64 {
     match unit {
@@ -391,6 +539,29 @@ mod tests {
         assert!((20..=60).contains(&with_second), "{with_second}");
         let dark = random_design(DesignFamily::DarkFace, &mut rng, "d");
         assert!(dark.face.second_scale.is_none());
+    }
+
+    #[test]
+    fn meter_dials_turn_once_with_a_red_pointer_and_mostly_no_bezel() {
+        let mut rng = Rng::new(21);
+        let designs: Vec<GaugeSpec> = (0..100)
+            .map(|_| random_design(DesignFamily::MeterDial, &mut rng, "m"))
+            .collect();
+        for d in &designs {
+            assert!(
+                d.scale.wraps && d.scale.max == 10.0,
+                "{}",
+                d.to_toml_string()
+            );
+            let [r, g, b] = d.pointer.color.0;
+            assert!(r > 190 && g < 80 && b < 60, "{:?}", d.pointer.color);
+            assert!(d.housing.bezel_width_mm <= d.dial_diameter_mm * 0.025);
+        }
+        let bare = designs
+            .iter()
+            .filter(|d| d.housing.bezel_width_mm == 0.0)
+            .count();
+        assert!((30..=70).contains(&bare), "{bare}");
     }
 
     #[test]

@@ -93,6 +93,9 @@ pub struct SceneRequest {
     pub size_px: [u32; 2],
     /// Extra gauges of random designs placed nearby (as on a real panel).
     pub extra_gauges: usize,
+    /// The families the extra gauges' designs come from; empty means every family. A
+    /// training set gives its own families, so that held-out ones stay out of it.
+    pub extra_families: Vec<DesignFamily>,
 }
 
 impl Default for SceneRequest {
@@ -108,6 +111,7 @@ impl Default for SceneRequest {
             yaw_deg: None,
             size_px: [768, 432],
             extra_gauges: 0,
+            extra_families: Vec::new(),
         }
     }
 }
@@ -282,8 +286,13 @@ pub fn generate(seed: u64, request: &SceneRequest) -> Generated {
         }
         target = Some(0);
     }
+    let extra_families: &[DesignFamily] = if request.extra_families.is_empty() {
+        &DesignFamily::ALL
+    } else {
+        &request.extra_families
+    };
     for k in 0..request.extra_gauges {
-        let family = *rng.pick(&DesignFamily::ALL);
+        let family = *rng.pick(extra_families);
         let spec = random_design(family, &mut rng, GENERIC_GAUGE_TYPE);
         let side = if k % 2 == 0 { 1.0 } else { -1.0 };
         let dx = side * rng.range(0.3, 0.7) * (1 + k / 2) as f64;
@@ -868,5 +877,36 @@ mod tests {
         let req = SceneRequest::default();
         assert_eq!(generate(9, &req), generate(9, &req));
         assert_ne!(generate(9, &req).scene, generate(10, &req).scene);
+    }
+
+    #[test]
+    fn extra_gauges_come_from_the_requested_families_only() {
+        let family_of = |g: &PlacedGauge| g.spec.description.clone();
+        let mut extras = 0;
+        let mut all_families = std::collections::BTreeSet::new();
+        for seed in 0..30 {
+            let mut req = SceneRequest {
+                gauge: GaugeChoice::Random(vec![DesignFamily::Pressure]),
+                extra_gauges: 2,
+                extra_families: vec![DesignFamily::DarkFace, DesignFamily::Pressure],
+                ..SceneRequest::default()
+            };
+            for g in &generate(seed, &req).scene.gauges {
+                let d = family_of(g);
+                assert!(
+                    d == "random dark-face design" || d == "random pressure design",
+                    "seed {seed}: {d}"
+                );
+                extras += 1;
+            }
+            req.extra_families.clear();
+            for g in &generate(seed, &req).scene.gauges {
+                all_families.insert(family_of(g));
+            }
+        }
+        assert_eq!(extras, 90);
+        // Without a list the extras come from every family, so the restriction above is
+        // what kept the others out.
+        assert!(all_families.len() > 3, "{all_families:?}");
     }
 }

@@ -25,11 +25,12 @@ use super::detect::draw_box;
 use crate::args::BenchDetectArgs;
 
 /// Design families the committed detector was trained on; the others are held out.
-pub const TRAINING_FAMILIES: [DesignFamily; 4] = [
+pub const TRAINING_FAMILIES: [DesignFamily; 5] = [
     DesignFamily::PanelMeter,
     DesignFamily::SquareMeter,
     DesignFamily::Pressure,
     DesignFamily::DarkFace,
+    DesignFamily::MeterDial,
 ];
 
 /// Gauges smaller than this (pixels, shorter side) or less visible than a quarter do not

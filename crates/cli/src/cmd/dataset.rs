@@ -2,7 +2,7 @@
 
 use gaugebot_gauge::spec::Template;
 use gaugebot_sim::dataset::{DatasetConfig, Task, write_dataset};
-use gaugebot_sim::{DesignFamily, RenderOptions};
+use gaugebot_sim::RenderOptions;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::args::{DatasetArgs, TaskArg};
@@ -10,19 +10,7 @@ use crate::args::{DatasetArgs, TaskArg};
 /// Writes the dataset with a progress bar.
 pub fn run(args: &DatasetArgs) -> anyhow::Result<()> {
     let gauge = super::load_gauge(&args.source)?;
-    let families = args
-        .families
-        .iter()
-        .map(|name| {
-            DesignFamily::from_name(name).ok_or_else(|| {
-                let known: Vec<&str> = DesignFamily::ALL.iter().map(|f| f.name()).collect();
-                anyhow::anyhow!(
-                    "unknown design family {name:?}; known: {}",
-                    known.join(", ")
-                )
-            })
-        })
-        .collect::<anyhow::Result<Vec<_>>>()?;
+    let families = super::parse_families(&args.families)?;
     if !(1..=8).contains(&args.samples) {
         anyhow::bail!("--samples must be 1 to 8 rays per pixel axis");
     }

@@ -13,8 +13,25 @@ use std::path::Path;
 
 use anyhow::Context;
 use gaugebot_gauge::GaugeSpec;
+use gaugebot_sim::DesignFamily;
 
 use crate::args::GaugeSource;
+
+/// The design families named by `--families`, or an error naming the known ones.
+pub fn parse_families(names: &[String]) -> anyhow::Result<Vec<DesignFamily>> {
+    names
+        .iter()
+        .map(|name| {
+            DesignFamily::from_name(name).ok_or_else(|| {
+                let known: Vec<&str> = DesignFamily::ALL.iter().map(|f| f.name()).collect();
+                anyhow::anyhow!(
+                    "unknown design family {name:?}; known: {}",
+                    known.join(", ")
+                )
+            })
+        })
+        .collect()
+}
 
 /// The spec named by `--gauge NAME` or `--spec FILE`; `None` if neither was given.
 pub fn load_gauge(source: &GaugeSource) -> anyhow::Result<Option<GaugeSpec>> {

@@ -38,6 +38,10 @@ pub fn scene(args: &SceneArgs) -> anyhow::Result<()> {
     if let (Some(spec), Some(v)) = (&spec, args.value) {
         spec.check_value(v)?;
     }
+    let families = super::parse_families(&args.families)?;
+    if spec.is_some() && !families.is_empty() {
+        anyhow::bail!("--families chooses a random design; it does not go with --gauge or --spec");
+    }
     if args.value.is_some() && spec.is_none() {
         anyhow::bail!(
             "--value needs --gauge NAME or --spec FILE (a random design has no known scale)"
@@ -75,7 +79,7 @@ pub fn scene(args: &SceneArgs) -> anyhow::Result<()> {
     let request = SceneRequest {
         gauge: match spec {
             Some(s) => GaugeChoice::Spec(Box::new(s)),
-            None => GaugeChoice::Random(Vec::new()),
+            None => GaugeChoice::Random(families),
         },
         value: args.value,
         lighting: args.lighting.map(lighting),
@@ -86,6 +90,7 @@ pub fn scene(args: &SceneArgs) -> anyhow::Result<()> {
         yaw_deg: None,
         size_px: [args.width, args.height],
         extra_gauges: 0,
+        extra_families: Vec::new(),
     };
     let frame = gaugebot_sim::render_frame(args.seed, &request, &RenderOptions::default())?;
     super::save_image(&frame.image, &args.out)?;

@@ -180,3 +180,36 @@ fn save_jpeg(image: &image::RgbImage, path: &Path) -> Result<(), SimError> {
             message: e.to_string(),
         })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn detect_frames_draw_every_gauge_from_the_dataset_families() {
+        let config = DatasetConfig {
+            task: Task::Detect,
+            count: 200,
+            seed: 3,
+            gauge: None,
+            read_types: Vec::new(),
+            families: vec![DesignFamily::PanelMeter, DesignFamily::MeterDial],
+            render: RenderOptions::default(),
+        };
+        let mut with_extras = 0;
+        for i in 0..config.count {
+            let (seed, request) = image_request(&config, i);
+            let scene = crate::generate(seed, &request).scene;
+            with_extras += usize::from(request.extra_gauges > 0);
+            for g in &scene.gauges {
+                assert!(
+                    g.spec.description == "random panel-meter design"
+                        || g.spec.description == "random meter-dial design",
+                    "image {i}: {}",
+                    g.spec.description
+                );
+            }
+        }
+        assert!(with_extras > 10, "{with_extras} images with extra gauges");
+    }
+}

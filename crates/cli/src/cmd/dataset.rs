@@ -1,8 +1,8 @@
 //! `gaugebot dataset`: simulated image folders with labels.
 
 use gaugebot_gauge::spec::Template;
-use gaugebot_sim::dataset::{DatasetConfig, Task, write_dataset};
 use gaugebot_sim::RenderOptions;
+use gaugebot_sim::dataset::{DatasetConfig, Task, write_dataset};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::args::{DatasetArgs, TaskArg};

@@ -915,7 +915,7 @@ mod plot {
             .fold(1.0f64, f64::min);
         let tpr_min = ((lowest * 10.0).floor() / 10.0).clamp(0.0, 0.5);
         let (w, h) = (640u32, 480u32);
-        let (left, right, top, bottom) = (70.0f32, 20.0f32, 20.0f32, 60.0f32);
+        let (left, right, top, bottom) = (90.0f32, 20.0f32, 20.0f32, 60.0f32);
         let mut pm = Pixmap::new(w, h).ok_or_else(|| anyhow::anyhow!("pixmap"))?;
         pm.fill(Color::WHITE);
         let pw = w as f32 - left - right;
@@ -968,7 +968,7 @@ mod plot {
             left + pw / 2.0,
             h as f32 - 18.0,
         );
-        label(&mut pm, "TPR", 18.0, top + ph / 2.0);
+        label(&mut pm, "TPR", 22.0, top + ph / 2.0);
         for (k, (name, roc)) in curves.iter().enumerate() {
             let (r, g, b) = colours[k % colours.len()];
             let mut paint = Paint::default();
@@ -976,8 +976,18 @@ mod plot {
             paint.anti_alias = true;
             let mut pb = PathBuilder::new();
             let mut first = true;
-            let mut pts: Vec<(f64, f64)> = roc.points.iter().map(|p| (p.fpr, p.tpr)).collect();
+            // The curve ends at the plot's edge: a point further right would be drawn as a
+            // vertical jump at FPR_MAX (a step up that happens outside the plot).
+            let mut pts: Vec<(f64, f64)> = roc
+                .points
+                .iter()
+                .filter(|p| p.fpr <= FPR_MAX)
+                .map(|p| (p.fpr, p.tpr))
+                .collect();
             pts.insert(0, (0.0, pts.first().map_or(0.0, |p| p.1)));
+            if let Some(&(_, last)) = pts.last() {
+                pts.push((FPR_MAX, last));
+            }
             for (fpr, tpr) in pts {
                 let (x, y) = to_px(fpr, tpr);
                 if first {

@@ -114,8 +114,8 @@ fn real_psi_gauge_photos_are_found() {
 }
 
 /// Real water-meter close-ups (every tenth of the 1,000 crops): the dial fills the crop.
-/// Found: 92 of these 100 with the committed weights (97.3 % of all 1,000 in `gaugebot
-/// bench detect`); this bound keeps what was gained from slipping back.
+/// Found: all 100 with the committed weights (all 1,000 in `gaugebot bench detect`); this
+/// bound keeps what was gained from slipping back.
 #[test]
 fn real_water_meter_close_ups_are_found_in_part() {
     let d = detector();
@@ -137,5 +137,5 @@ fn real_water_meter_close_ups_are_found_in_part() {
         }
     }
     assert_eq!(n, 100);
-    assert!(found >= 88, "{found} of {n} close-ups found");
+    assert!(found >= 97, "{found} of {n} close-ups found");
 }

@@ -899,8 +899,13 @@ mod tests {
 pub struct BlobAxis {
     /// Direction from the blob's pivot end to its tip, degrees (project convention).
     pub angle_deg: f64,
-    /// Direction from the pivot (the origin) to the centroid of the tip, degrees.
+    /// Direction from the pointer's own pivot to the centroid of the tip, degrees: the
+    /// pivot is the origin moved sideways onto the centre line of the pointer's hub end
+    /// (see [`HUB_REACH`]).
     pub tip_angle_deg: f64,
+    /// How far sideways the pointer's hub end sits from the origin, millimetres (positive:
+    /// clockwise of the tip direction, seen facing the dial).
+    pub hub_offset_mm: f64,
     /// Standard error of the direction, degrees.
     pub angle_sigma_deg: f64,
     /// Blob area, square millimetres.
@@ -942,6 +947,17 @@ pub fn otsu_threshold(values: &[f32]) -> f32 {
     best.map(|(_, i)| (i + 1) as f32 / BINS as f32)
         .unwrap_or(0.5)
 }
+
+/// The part of a wide pointer, out to this share of its reach from the origin, whose
+/// sideways centre is taken as the pointer's own pivot. The pointer rides above the face, so
+/// seen at an angle it is shifted against the printed ring from which the origin comes
+/// (water-meter sub-dials: a 14 mm dial, the pointer about 1 mm up; at 20 degrees off axis
+/// the shift is about 5 % of the radius, several degrees at the tip). The hub end is
+/// symmetric about the pointer's axis, so its sideways centre moves the pivot toward the
+/// pointer's. 0.45 was chosen on half of the real water-meter crops (even sequence numbers;
+/// MAE of the tip direction 0.068 dial units uncorrected, 0.063 / 0.060 / 0.061 / 0.070
+/// at 0.35 / 0.45 / 0.5 / 0.6) and checked on the other half (0.072 -> 0.065).
+pub const HUB_REACH: f64 = 0.45;
 
 /// The axis of a wide pointer from the pointer-like samples of a grid over the dial:
 /// `points` are `(x_mm, y_mm, likeness)`. The principal axis of the blob passes through
@@ -1020,18 +1036,36 @@ pub fn blob_axis(points: &[(f64, f64, f32)], min_likeness: f32, cell_mm2: f64) -
         .filter(|&&(x, y, _)| x * dx + y * dy >= 0.8 * reach)
         .map(|&(x, y, _)| (x, y))
         .collect();
-    let tip_angle_deg = if tip.is_empty() {
-        f64::NAN
+    let (tip_angle_deg, hub_offset_mm) = if tip.is_empty() {
+        (f64::NAN, 0.0)
     } else {
         let tx = tip.iter().map(|p| p.0).sum::<f64>() / tip.len() as f64;
         let ty = tip.iter().map(|p| p.1).sum::<f64>() / tip.len() as f64;
-        tx.atan2(-ty).to_degrees()
+        // Sideways (clockwise of the tip) centre of the hub end, likeness-weighted.
+        let length = tx.hypot(ty).max(1e-9);
+        let (nx, ny) = (-ty / length, tx / length);
+        // The hub end is taken around the origin, which cuts a shifted hub unevenly and
+        // so corrects only part of the shift (a damped estimate). Centring the region again
+        // on the pivot found did worse on the real crops (MAE 0.062 / 0.064 / 0.066 dial
+        // units after one / two / three passes): there the shift is smaller than the
+        // unevenness of the hub ends.
+        let (mut sum, mut weight) = (0.0, 0.0);
+        for &(x, y, w) in &kept {
+            if x.hypot(y) < HUB_REACH * reach {
+                sum += w * (x * nx + y * ny);
+                weight += w;
+            }
+        }
+        let offset = if weight > 0.0 { sum / weight } else { 0.0 };
+        let (px, py) = (offset * nx, offset * ny);
+        ((tx - px).atan2(-(ty - py)).to_degrees(), offset)
     };
     // Axis direction error of a scatter: about sqrt(l2 / l1 / n) radians.
     let sigma = (l2 / l1 / n).sqrt().to_degrees();
     Some(BlobAxis {
         angle_deg: dx.atan2(-dy).to_degrees(),
         tip_angle_deg,
+        hub_offset_mm,
         angle_sigma_deg: sigma,
         area_mm2: n * cell_mm2,
         elongation: (l1 / l2).sqrt(),
@@ -1064,6 +1098,46 @@ mod blob_tests {
                 wrap_deg(b.angle_deg - angle).abs() < 1.0,
                 "{angle}: {}",
                 b.angle_deg
+            );
+        }
+    }
+
+    /// A pointer riding above the face, seen at an angle, sits beside the printed ring's
+    /// centre (the origin): the tip direction is taken from the pointer's own hub end.
+    #[test]
+    fn the_tip_direction_starts_from_the_pointers_own_pivot() {
+        for angle in [30.0f64, 140.0, 250.0] {
+            let a = angle.to_radians();
+            let (ux, uy) = (a.sin(), -a.cos());
+            // Sideways (clockwise of the pointer) by 0.6 mm.
+            let (px, py) = (0.6 * -uy, 0.6 * ux);
+            let mut pts = Vec::new();
+            for i in -80..80 {
+                for j in -80..80 {
+                    let (x, y) = (i as f64 * 0.1 - px, j as f64 * 0.1 - py);
+                    let along = x * ux + y * uy;
+                    let across = (x * -uy + y * ux).abs();
+                    let inside = (0.0..5.0).contains(&along) && across < 1.8 * (1.0 - along / 5.0);
+                    let hub = x.hypot(y) < 1.5;
+                    pts.push((x + px, y + py, if inside || hub { 1.0 } else { 0.0 }));
+                }
+            }
+            let b = blob_axis(&pts, 0.5, 0.01).unwrap();
+            // From the origin, the tip (its centroid about 4.5 mm out) is 7-8 degrees off;
+            // one pass about the origin takes away more than half of that.
+            let seen_from_origin = (px + 4.5 * ux).atan2(-(py + 4.5 * uy)).to_degrees();
+            let uncorrected = wrap_deg(seen_from_origin - angle).abs();
+            let error = wrap_deg(b.tip_angle_deg - angle).abs();
+            assert!(uncorrected > 6.0, "{angle}: {uncorrected}");
+            assert!(
+                error < 0.5 * uncorrected,
+                "{angle}: tip direction {}",
+                b.tip_angle_deg
+            );
+            assert!(
+                (0.25..0.65).contains(&b.hub_offset_mm),
+                "offset {}",
+                b.hub_offset_mm
             );
         }
     }

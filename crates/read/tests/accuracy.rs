@@ -111,11 +111,11 @@ fn real_water_meter_dials_read_near_their_labels() {
             }
         }
     }
-    // Measured on this subset: MAE 0.084, 95 within 0.2, none unread, none wrong but ok.
+    // Measured on this subset: MAE 0.060, 98 within 0.2, none unread, none wrong but ok.
     let mae = sum / n.max(1) as f64;
     assert!(unread <= 3, "{unread} of 100 unread");
-    assert!(mae < 0.11, "MAE {mae:.3} dial units");
-    assert!(within >= 90, "{within} of 100 within 0.2 dial units");
+    assert!(mae < 0.08, "MAE {mae:.3} dial units");
+    assert!(within >= 94, "{within} of 100 within 0.2 dial units");
     assert_eq!(wrong_ok, 0, "{wrong_ok} wrong readings reported ok");
 }
 

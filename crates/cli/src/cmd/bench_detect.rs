@@ -60,6 +60,9 @@ struct TypeRow {
     found: usize,
     right: usize,
     right_share: f64,
+    /// Of the wrong ones, how many were called the generic `gauge` (the rest: another
+    /// built-in type).
+    wrong_called_generic: usize,
 }
 
 #[derive(Serialize)]
@@ -415,8 +418,9 @@ fn write_failures(
 /// IoU of at least 0.5, best overlap first), against the truth: built-in types by name,
 /// random designs as the generic `gauge` class.
 fn type_rows(frames: &[TestFrame], detections: &[Vec<Detection>], threshold: f32) -> Vec<TypeRow> {
-    let mut builtin = (0, 0);
-    let mut generic = (0, 0);
+    // (found, right, wrong and called `gauge`)
+    let mut builtin = (0, 0, 0);
+    let mut generic = (0, 0, 0);
     for (f, dets) in frames.iter().zip(detections) {
         let mut dets: Vec<&Detection> = dets.iter().filter(|d| d.score >= threshold).collect();
         for t in f.truths.iter().filter(|t| counted(t)) {
@@ -437,7 +441,11 @@ fn type_rows(frames: &[TestFrame], detections: &[Vec<Detection>], threshold: f32
                 &mut builtin
             };
             tally.0 += 1;
-            tally.1 += usize::from(d.gauge_type == t.gauge_type);
+            if d.gauge_type == t.gauge_type {
+                tally.1 += 1;
+            } else if d.gauge_type == gaugebot_sim::GENERIC_GAUGE_TYPE {
+                tally.2 += 1;
+            }
         }
     }
     [
@@ -445,11 +453,12 @@ fn type_rows(frames: &[TestFrame], detections: &[Vec<Detection>], threshold: f32
         ("random designs, called `gauge`", generic),
     ]
     .into_iter()
-    .map(|(set, (found, right))| TypeRow {
+    .map(|(set, (found, right, wrong_called_generic))| TypeRow {
         set: set.into(),
         found,
         right,
         right_share: right as f64 / found.max(1) as f64,
+        wrong_called_generic,
     })
     .collect()
 }
@@ -875,12 +884,15 @@ fn print_report(r: &Report) {
     }
     println!("\nGauge types of the found gauges (training designs):");
     for t in &r.types {
+        let wrong = t.found - t.right;
         println!(
-            "{:<32} {:>7} found {:>7} right {:>8.2} %",
+            "{:<32} {:>7} found {:>7} right {:>8.2} %   wrong: {} called `gauge`, {} another type",
             t.set,
             t.found,
             t.right,
-            t.right_share * 100.0
+            t.right_share * 100.0,
+            t.wrong_called_generic,
+            wrong - t.wrong_called_generic
         );
     }
     println!("\nBy gauge size (training designs):");

@@ -1046,8 +1046,8 @@ pub fn blob_axis(points: &[(f64, f64, f32)], min_likeness: f32, cell_mm2: f64) -
         let (nx, ny) = (-ty / length, tx / length);
         // The hub end is taken around the origin, which cuts a shifted hub unevenly and
         // so corrects only part of the shift (a damped estimate). Centring the region again
-        // on the pivot found did worse on the real crops (MAE 0.062 / 0.064 / 0.066 dial
-        // units after one / two / three passes): there the shift is smaller than the
+        // on the pivot found did worse on the real crops (the half used for `HUB_REACH`: MAE
+        // 0.062 / 0.064 / 0.066 dial units after one / two / three passes): there the shift is smaller than the
         // unevenness of the hub ends.
         let (mut sum, mut weight) = (0.0, 0.0);
         for &(x, y, w) in &kept {

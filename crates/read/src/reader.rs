@@ -93,8 +93,8 @@ pub struct Reader {
 /// Scatter of a wide pointer's tip direction that neither the blob's statistics nor the
 /// disagreement of its two directions show (the pivot's estimate, the tip's blurred
 /// outline), degrees. Chosen on half of the real water-meter crops (even sequence numbers)
-/// so that 95 % of readings fall within two standard deviations of the label; 95 % of the
-/// other half do (84 % without it).
+/// so that 95 % of readings fall within two standard deviations of the label (95.1 %);
+/// 94.5 % of the other half do (84 % of all without it).
 const TIP_SCATTER_DEG: f64 = 2.0;
 
 impl Reader {

@@ -197,8 +197,9 @@ pub struct BenchReadArgs {
     /// Seed of the simulated images.
     #[arg(long, default_value_t = 2026)]
     pub seed: u64,
-    /// Only this paper type among the simulated cells (repeatable; default: all three).
-    #[arg(long = "gauge", value_name = "NAME", value_parser = crate::cmd::bench::PAPER_TYPES)]
+    /// Only this gauge among the simulated cells (repeatable; default: the three paper types
+    /// and the water-meter sub-dial).
+    #[arg(long = "gauge", value_name = "NAME", value_parser = crate::cmd::bench::BENCH_TYPES)]
     pub gauges: Vec<String>,
     /// Only the real photos.
     #[arg(long, conflicts_with = "sim_only")]

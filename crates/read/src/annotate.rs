@@ -21,6 +21,16 @@ pub fn annotate(image: &RgbImage, spec: &GaugeSpec, reading: &Reading) -> RgbIma
     }
     let line = (w.min(h) as f32 / 300.0).max(1.0);
     let ev = &reading.evidence;
+    if let Some([x, y, rw, rh]) = ev.located_px {
+        // The region a small dial was located in and read from.
+        let [x0, y0, x1, y1] = [x, y, x + rw, y + rh].map(|v| v as f64);
+        stroke_polyline(
+            &mut pixmap,
+            &[[x0, y0], [x1, y0], [x1, y1], [x0, y1], [x0, y0]],
+            Color::from_rgba8(255, 200, 40, 200),
+            line,
+        );
+    }
     if let Some([cx, cy, r]) = ev.dial_circle_px {
         stroke_circle(
             &mut pixmap,

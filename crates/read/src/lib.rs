@@ -5,7 +5,7 @@
 //!   [`Reading`] with a [`Status`] (`ok`, `uncertain`, `unread`), an uncertainty and, when
 //!   not `ok`, the reason.
 //! - The stages, each a tested function of its own: [`decode`] (defensive loading),
-//!   [`dial`] (circle Hough), [`ring`] (the printed ring's centre, for dials without a
+//!   [`dial`] (circle Hough), [`locate`] (a small dial in a wider view), [`ring`] (the printed ring's centre, for dials without a
 //!   template), [`ncc`] (multi-scale zero-mean NCC), [`features`] (SURF, ORB,
 //!   RANSAC homography), [`align`] (its dense photometric refinement), [`polar`] (front-view unwrapping), [`pointer`] (pivot-constrained
 //!   Hough and axis fit), [`thin`] (Zhang-Suen), [`scale`] (ticks and value).
@@ -29,6 +29,7 @@ pub mod error;
 pub mod features;
 pub mod filter;
 pub mod gray;
+pub mod locate;
 pub mod ncc;
 pub mod pointer;
 pub mod polar;

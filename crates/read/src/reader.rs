@@ -15,6 +15,7 @@ use crate::dial::{
 };
 use crate::error::ReadError;
 use crate::gray::gray_from_rgb;
+use crate::locate::{LocateOptions, PointerFootprint, locate_by_pointer};
 use crate::pointer::{
     PointerContrast, column_scores, depths, fit_axis, likeness_from_depths, peaks, wrap_deg,
 };
@@ -30,6 +31,8 @@ pub struct ReadOptions {
     pub decode: DecodeLimits,
     /// Dial finding.
     pub circle: CircleOptions,
+    /// Finding a small dial without a template in a wider view.
+    pub locate: LocateOptions,
     /// Template matching and homography.
     pub template: TemplateOptions,
     /// Without a template, the dial is searched in the image reduced so that its shorter
@@ -68,6 +71,7 @@ impl Default for ReadOptions {
         ReadOptions {
             decode: DecodeLimits::default(),
             circle: CircleOptions::default(),
+            locate: LocateOptions::default(),
             template: TemplateOptions::default(),
             dial_search_px: 180.0,
             pointer_step_deg: 0.5,
@@ -80,6 +84,9 @@ impl Default for ReadOptions {
         }
     }
 }
+
+/// A dial located in a wider view is read from its region reduced to this side, pixels.
+const LOCATED_SIDE_PX: f64 = 200.0;
 
 /// A reader for one gauge type: prepares its template once, then reads many images.
 pub struct Reader {
@@ -140,7 +147,72 @@ impl Reader {
     }
 
     /// Reads a decoded image of one gauge (a zoomed view).
+    ///
+    /// A dial read without a template is read from a tight crop, so where its coloured
+    /// pointer shows it small in a wider view, it is located first and read in its region.
     pub fn read(&self, image: &RgbImage) -> Reading {
+        if self.template.is_none()
+            && self.wide_colour_pointer()
+            && let PointerContrast::Chroma { direction } = self.pointer_contrast
+        {
+            let start = Instant::now();
+            let gray = gray_from_rgb(image);
+            let region = locate_by_pointer(
+                image,
+                &gray,
+                direction,
+                self.pointer_footprint(),
+                &self.options.locate,
+            );
+            let locate_ms = ms_since(start);
+            if let Some(region) = region {
+                let [x, y] = region.origin_px;
+                let [w, h] = region.size_px;
+                let crop = image::imageops::crop_imm(image, x, y, w, h).to_image();
+                // Read at the size of the tight crops the templateless steps were made on
+                // (92-215 px): larger costs time and gains nothing.
+                let scale = (LOCATED_SIDE_PX / w.max(h) as f64).min(1.0);
+                let crop = if scale < 1.0 {
+                    let (sw, sh) = (
+                        ((w as f64 * scale).round() as u32).max(1),
+                        ((h as f64 * scale).round() as u32).max(1),
+                    );
+                    image::imageops::resize(&crop, sw, sh, image::imageops::FilterType::Triangle)
+                } else {
+                    crop
+                };
+                let scale = crop.width() as f64 / w as f64;
+                let mut reading = self.read_view(&crop).from_crop([x as f64, y as f64], scale);
+                // A crop assumed face on is how a tight crop without a rim is read; a dial
+                // located in a wider view whose rim is not found in its region leans by an
+                // unknown angle (200 simulated views: mean error 0.26 dial units this way,
+                // 0.14 with the rim's ellipse).
+                if reading.evidence.method == Some("centred-crop") && reading.status == Status::Ok {
+                    reading.status = Status::Uncertain;
+                    reading.reason = Some(
+                        "the dial's rim was not found where the dial was located: its lean is unknown"
+                            .to_string(),
+                    );
+                }
+                reading
+                    .timings_ms
+                    .0
+                    .insert(0, ("locate".to_string(), locate_ms));
+                reading.evidence.located_px = Some([x, y, w, h]);
+                return reading;
+            }
+            let mut reading = self.read_view(image);
+            reading
+                .timings_ms
+                .0
+                .insert(0, ("locate".to_string(), locate_ms));
+            return reading;
+        }
+        self.read_view(image)
+    }
+
+    /// Reads an image that the dial fills.
+    fn read_view(&self, image: &RgbImage) -> Reading {
         let mut t = Timings::default();
         let mut ev = Evidence::default();
         let unit = self.spec.unit.as_str();
@@ -356,8 +428,16 @@ impl Reader {
                 (rms / px_per_mm / (p.length_mm * 0.6) / (inliers / 4.0).sqrt()).to_degrees()
             })
             .unwrap_or(0.0);
-        // Without a homography the rim's ellipse leaves the roll and the pivot less certain.
-        let geometry_sigma_deg: f64 = if self.template.is_none() { 0.5 } else { 0.0 };
+        // Without a homography the rim's ellipse leaves the roll and the pivot less certain,
+        // and the more so the more the dial leans away: an ellipse fixes the face's map only
+        // up to a rotation, and the one taken (the symmetric) turns the face by up to half
+        // of one minus the axis ratio, radians, as the lean's direction goes round.
+        let geometry_sigma_deg: f64 = if self.template.is_none() {
+            let lean_deg = (1.0 - map.axis_ratio()).to_degrees() / 2.0 / 2f64.sqrt();
+            (0.25 + lean_deg * lean_deg).sqrt()
+        } else {
+            0.0
+        };
         let sigma_deg = (found.sigma_deg.powi(2)
             + tick_sigma_deg.powi(2)
             + homography_sigma_deg.powi(2)
@@ -427,6 +507,20 @@ impl Reader {
         let short = image.width().min(image.height()) as f64;
         let search = crate::ring::RingSearch::for_dial(circle.radius_px, short * 0.15);
         crate::ring::print_ring_centre(&dark, weight.as_ref(), circle.center_px, &search)
+    }
+
+    /// The pointer's share of the dial's area (hub and blade, the blade as a wedge) and
+    /// its tip's distance from the pivot over the dial's radius.
+    fn pointer_footprint(&self) -> PointerFootprint {
+        let p = &self.spec.pointer;
+        let hub_r = p.hub_diameter_mm / 2.0;
+        let blade = (p.length_mm - hub_r).max(0.0) * p.width_mm / 2.0;
+        let dial_r = self.spec.dial_diameter_mm / 2.0;
+        PointerFootprint {
+            cover: (std::f64::consts::PI * hub_r * hub_r + blade)
+                / (std::f64::consts::PI * dial_r * dial_r),
+            reach: p.length_mm / dial_r,
+        }
     }
 
     /// Whether the pointer is a wide coloured wedge or teardrop, found as a blob.

@@ -81,6 +81,9 @@ pub struct Evidence {
     pub ticks: Option<[usize; 2]>,
     /// How the dial was put into its front view.
     pub method: Option<&'static str>,
+    /// The region of the image the dial was read in, `[x, y, width, height]` pixels, when it
+    /// was located in a wider view first ([`crate::locate`]).
+    pub located_px: Option<[u32; 4]>,
 }
 
 /// A reading of one gauge in one image.
@@ -107,6 +110,41 @@ pub struct Reading {
 }
 
 impl Reading {
+    /// The same reading with its pixel positions carried from a crop's pixels to those of
+    /// the image it was cut from at `offset_px` and then scaled by `scale` (crop pixels per
+    /// image pixel).
+    pub fn from_crop(mut self, offset_px: [f64; 2], scale: f64) -> Reading {
+        let [dx, dy] = offset_px;
+        let k = 1.0 / scale;
+        let point = |c: &mut [f64; 2]| {
+            c[0] = c[0] * k + dx;
+            c[1] = c[1] * k + dy;
+        };
+        if let Some(c) = self.center_px.as_mut() {
+            point(c);
+        }
+        let ev = &mut self.evidence;
+        if let Some(c) = ev.dial_circle_px.as_mut() {
+            let mut p = [c[0], c[1]];
+            point(&mut p);
+            *c = [p[0], p[1], c[2] * k];
+        }
+        if let Some(c) = ev.ring_center_px.as_mut() {
+            point(c);
+        }
+        if let Some(m) = ev.image_from_face_mm.as_mut() {
+            // image = T(offset) S(1 / scale) crop: rows 0 and 1 scaled, then each gains its
+            // offset times row 2.
+            let last = m[2];
+            for (row, d) in [(0, dx), (1, dy)] {
+                for (v, l) in m[row].iter_mut().zip(last) {
+                    *v = *v * k + d * l;
+                }
+            }
+        }
+        self
+    }
+
     /// An unread result with its reason.
     pub fn unread(
         unit: &str,
@@ -125,5 +163,41 @@ impl Reading {
             timings_ms,
             evidence,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use gaugebot_geometry::Homography;
+
+    #[test]
+    fn a_crops_reading_moves_into_the_frames_pixels() {
+        let map = Homography::from_rows([[2.0, 0.1, 50.0], [0.0, 2.0, 40.0], [0.0, 0.0, 1.0]]);
+        let evidence = Evidence {
+            dial_circle_px: Some([50.0, 40.0, 30.0]),
+            ring_center_px: Some([51.0, 41.0]),
+            image_from_face_mm: Some(map.to_rows()),
+            ..Evidence::default()
+        };
+        let mut r = Reading::unread("bar", "test", Timings::default(), evidence);
+        r.center_px = Some([50.0, 40.0]);
+        let moved = r.from_crop([100.0, 7.0], 1.0);
+        assert_eq!(moved.center_px, Some([150.0, 47.0]));
+        assert_eq!(moved.evidence.dial_circle_px, Some([150.0, 47.0, 30.0]));
+        assert_eq!(moved.evidence.ring_center_px, Some([151.0, 48.0]));
+        let h = Homography::from_rows(moved.evidence.image_from_face_mm.unwrap());
+        let p = h.apply([3.0, -2.0]).unwrap();
+        let q = map.apply([3.0, -2.0]).unwrap();
+        assert!((p[0] - q[0] - 100.0).abs() < 1e-9 && (p[1] - q[1] - 7.0).abs() < 1e-9);
+        // A crop enlarged twice: positions halve before the offset.
+        let mut r = Reading::unread("bar", "test", Timings::default(), moved.evidence.clone());
+        r.center_px = Some([50.0, 40.0]);
+        let half = r.from_crop([10.0, 0.0], 2.0);
+        assert_eq!(half.center_px, Some([35.0, 20.0]));
+        assert_eq!(half.evidence.dial_circle_px, Some([85.0, 23.5, 15.0]));
+        let h2 = Homography::from_rows(half.evidence.image_from_face_mm.unwrap());
+        let p2 = h2.apply([3.0, -2.0]).unwrap();
+        assert!((p2[0] - (p[0] / 2.0 + 10.0)).abs() < 1e-9 && (p2[1] - p[1] / 2.0).abs() < 1e-9);
     }
 }

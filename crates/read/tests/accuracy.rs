@@ -182,3 +182,73 @@ fn steeply_viewed_gauges_keep_the_homography() {
         "only {by_template} of 6 kept the homography"
     );
 }
+
+/// Reads simulated zoomed views of the water-meter sub-dial (no template) with each of
+/// `options`: per options, the views read `ok`, their mean error in dial units, and those
+/// wrong by more than a minor division yet `ok`.
+fn read_water_meter_views(
+    options: &[ReadOptions],
+    seeds: std::ops::Range<u64>,
+) -> Vec<(usize, f64, usize)> {
+    let spec = gaugebot_gauge::builtin("water-meter-dial").unwrap();
+    let readers: Vec<Reader> = options
+        .iter()
+        .map(|o| Reader::new(spec.clone(), o.clone()).unwrap())
+        .collect();
+    let mut out = vec![(0, 0.0, 0); readers.len()];
+    for seed in seeds {
+        let request = SceneRequest {
+            gauge: GaugeChoice::Spec(Box::new(spec.clone())),
+            view: View::Zoomed,
+            occlusion: Some(Occlusion::None),
+            ..SceneRequest::default()
+        };
+        let frame = render_frame(seed, &request, &RenderOptions::default()).unwrap();
+        // A view may miss the gauge (the simulated alignment's residual): nothing to read.
+        let Some(g) = frame.truth.gauges.first() else {
+            continue;
+        };
+        for (reader, (ok, sum, wrong_ok)) in readers.iter().zip(out.iter_mut()) {
+            let r = reader.read(&frame.image);
+            if let (Status::Ok, Some(v)) = (r.status, r.value) {
+                let d = (v - g.value).rem_euclid(10.0);
+                let e = d.min(10.0 - d);
+                *ok += 1;
+                *sum += e;
+                if e > spec.scale.minor_division {
+                    *wrong_ok += 1;
+                    eprintln!(
+                        "seed {seed}: {v:.2} for {:.2}, {:.0} deg off axis",
+                        g.value, g.view_angle_deg
+                    );
+                }
+            }
+        }
+    }
+    for (ok, sum, _) in out.iter_mut() {
+        *sum /= (*ok).max(1) as f64;
+    }
+    out
+}
+
+/// A 14 mm sub-dial in a PTZ zoomed view fills a third of the frame; without a template it
+/// is read only once located in the frame (the reader's steps assume a tight crop).
+#[test]
+fn a_small_dial_without_template_is_located_in_a_zoomed_view() {
+    let mut unlocated = ReadOptions::default();
+    unlocated.locate.tight_radius = 0.0;
+    let r = read_water_meter_views(&[ReadOptions::default(), unlocated], 700..730);
+    let [(ok, mae, wrong_ok), (ok_before, mae_before, wrong_before)] = r[..] else {
+        unreachable!()
+    };
+    // Measured on these 30 views: 14 read ok with a mean error of 0.120 dial units, none
+    // wrong; not located, 6 ok with 0.42 and 3 of them wrong by more than a division.
+    let summary = format!(
+        "located: {ok} ok, MAE {mae:.3}, {wrong_ok} wrong; \
+         not located: {ok_before} ok, MAE {mae_before:.3}, {wrong_before} wrong"
+    );
+    assert!(ok >= 12, "{summary}");
+    assert!(ok >= 2 * ok_before, "{summary}");
+    assert!(mae < 0.16, "{summary}");
+    assert_eq!(wrong_ok, 0, "{summary}");
+}

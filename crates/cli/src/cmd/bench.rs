@@ -67,9 +67,18 @@ struct Report {
     real_psi: Vec<RealPsi>,
     /// Median times over the simulated zoomed views (768 x 432), which the 10 ms goal is for.
     timings: Vec<StageTime>,
+    /// Median times over the simulated water-meter sub-dial views (a dial located in the
+    /// frame first, then read without a template).
+    timings_water_meter: Vec<StageTime>,
     /// Median times over the real dial crops (92-215 px, a different and smaller task).
     timings_real_dials: Vec<StageTime>,
 }
+
+/// The water-meter sub-dial, read without a template.
+const WATER_METER: &str = "water-meter-dial";
+
+/// The gauges of the simulated cells: the paper's types and the water-meter sub-dial.
+pub const BENCH_TYPES: [&str; 4] = ["paper-type1", "paper-type2", "paper-type3", WATER_METER];
 
 /// The built-in types of the seed paper, whose conditions the benchmark simulates.
 pub const PAPER_TYPES: [&str; 3] = ["paper-type1", "paper-type2", "paper-type3"];
@@ -84,11 +93,13 @@ pub fn read(args: &BenchReadArgs) -> anyhow::Result<()> {
     // in they would pull the median below what a zoomed view takes.
     let mut sim_timings: Vec<Reading> = Vec::new();
     let mut dial_timings: Vec<Reading> = Vec::new();
+    let mut water_meter_timings: Vec<Reading> = Vec::new();
     let mut report = Report {
         sim: Vec::new(),
         real_dials: None,
         real_psi: Vec::new(),
         timings: Vec::new(),
+        timings_water_meter: Vec::new(),
         timings_real_dials: Vec::new(),
     };
     if !args.real_only {
@@ -106,16 +117,14 @@ pub fn read(args: &BenchReadArgs) -> anyhow::Result<()> {
         for h in [1.1, 1.5] {
             cells.push((format!("indoor {h} m"), Some(LightingScene::Indoor), h));
         }
-        // Each view counts twice on the bar: once rendered, once read.
-        let total = 2 * types.len() * cells.len() * args.count;
+        // Each view counts twice on the bar: once rendered, once read; the water-meter
+        // sub-dial's views come last.
+        let total = 2 * (types.len() * cells.len() + 1) * args.count;
         let bar = progress(total as u64, args.quiet);
         for &(t_idx, name) in &types {
             let spec = gaugebot_gauge::builtin(name)?;
             let reader = Reader::new(spec.clone(), ReadOptions::default())?;
             for (c_idx, (label, lighting, height)) in cells.iter().enumerate() {
-                let mut errs = Vec::new();
-                let mut calibrated = 0usize;
-                let (mut unread, mut uncertain, mut wrong_ok) = (0, 0, 0);
                 // The cell's frames are rendered first and then read back to back, as
                 // frames come from a camera: a frame rendered just before each reading
                 // left the caches full of the renderer's scene and timed a cold reader
@@ -139,34 +148,49 @@ pub fn read(args: &BenchReadArgs) -> anyhow::Result<()> {
                         frame
                     })
                     .collect::<Result<Vec<_>, _>>()?;
-                for frame in &frames {
-                    let truth = frame.truth.gauges.first().map(|g| g.value);
-                    let reading = pool.install(|| reader.read(&frame.image));
-                    match (reading.status, reading.value, truth) {
-                        (Status::Unread, _, _) | (_, None, _) => unread += 1,
-                        (status, Some(v), Some(t)) => {
-                            let e = (v - t).abs() / spec.scale.minor_division;
-                            errs.push(e);
-                            if (v - t).abs() <= 2.0 * reading.uncertainty.unwrap_or(0.0) {
-                                calibrated += 1;
-                            }
-                            if status == Status::Uncertain {
-                                uncertain += 1;
-                            } else if e > 1.0 {
-                                wrong_ok += 1;
-                            }
-                        }
-                        (_, _, None) => unread += 1,
-                    }
-                    sim_timings.push(reading);
-                    bar.inc(1);
-                }
-                let within_2_sigma = calibrated as f64 / errs.len().max(1) as f64;
-                let mut cell =
-                    summarise(name, label, args.count, errs, unread, uncertain, wrong_ok);
-                cell.within_2_sigma = within_2_sigma;
+                let cell = read_cell(&reader, name, label, &frames, &pool, &bar, &mut sim_timings);
                 report.sim.push(cell);
             }
+        }
+        if args.gauges.is_empty() || args.gauges.iter().any(|g| g == WATER_METER) {
+            // A dial without a template in PTZ zoomed views: at the distances and angles
+            // the dataset draws (the dial filling a third of the frame, up to steep views),
+            // located in the frame before it is read.
+            let spec = gaugebot_gauge::builtin(WATER_METER)?;
+            let reader = Reader::new(spec.clone(), ReadOptions::default())?;
+            let frames = (0..args.count)
+                .map(|i| {
+                    let request = SceneRequest {
+                        gauge: GaugeChoice::Spec(Box::new(spec.clone())),
+                        occlusion: Some(Occlusion::None),
+                        view: View::Zoomed,
+                        ..SceneRequest::default()
+                    };
+                    let frame = render_frame(
+                        args.seed ^ (7 << 40 | i as u64),
+                        &request,
+                        &RenderOptions::default(),
+                    );
+                    bar.inc(1);
+                    frame
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            // A view the simulated alignment left without the gauge has nothing to read.
+            let frames: Vec<_> = frames
+                .into_iter()
+                .filter(|f| !f.truth.gauges.is_empty())
+                .collect();
+            let label = "any distance and angle";
+            let cell = read_cell(
+                &reader,
+                WATER_METER,
+                label,
+                &frames,
+                &pool,
+                &bar,
+                &mut water_meter_timings,
+            );
+            report.sim.push(cell);
         }
         bar.finish_and_clear();
     }
@@ -210,6 +234,7 @@ pub fn read(args: &BenchReadArgs) -> anyhow::Result<()> {
         }
     }
     report.timings = median_timings(&sim_timings);
+    report.timings_water_meter = median_timings(&water_meter_timings);
     report.timings_real_dials = median_timings(&dial_timings);
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
@@ -217,6 +242,61 @@ pub fn read(args: &BenchReadArgs) -> anyhow::Result<()> {
         print_report(&report);
     }
     Ok(())
+}
+
+/// Reads a cell's frames back to back on the one-core `pool`: its accuracy, and each
+/// reading kept for the stage times.
+fn read_cell(
+    reader: &Reader,
+    gauge: &str,
+    label: &str,
+    frames: &[gaugebot_sim::Frame],
+    pool: &rayon::ThreadPool,
+    bar: &ProgressBar,
+    timings: &mut Vec<Reading>,
+) -> SimCell {
+    let spec = reader.spec();
+    let (mut errs, mut calibrated) = (Vec::new(), 0usize);
+    let (mut unread, mut uncertain, mut wrong_ok) = (0, 0, 0);
+    for frame in frames {
+        let truth = frame.truth.gauges.first().map(|g| g.value);
+        let reading = pool.install(|| reader.read(&frame.image));
+        match (reading.status, reading.value, truth) {
+            (Status::Unread, _, _) | (_, None, _) => unread += 1,
+            (status, Some(v), Some(t)) => {
+                let mut d = (v - t).abs();
+                if spec.scale.wraps {
+                    let span = spec.scale.max - spec.scale.min;
+                    d = d.rem_euclid(span).min(span - d.rem_euclid(span));
+                }
+                let e = d / spec.scale.minor_division;
+                errs.push(e);
+                if d <= 2.0 * reading.uncertainty.unwrap_or(0.0) {
+                    calibrated += 1;
+                }
+                if status == Status::Uncertain {
+                    uncertain += 1;
+                } else if e > 1.0 {
+                    wrong_ok += 1;
+                }
+            }
+            (_, _, None) => unread += 1,
+        }
+        timings.push(reading);
+        bar.inc(1);
+    }
+    let within_2_sigma = calibrated as f64 / errs.len().max(1) as f64;
+    let mut cell = summarise(
+        gauge,
+        label,
+        frames.len(),
+        errs,
+        unread,
+        uncertain,
+        wrong_ok,
+    );
+    cell.within_2_sigma = within_2_sigma;
+    cell
 }
 
 fn summarise(
@@ -345,10 +425,10 @@ fn median_timings(readings: &[Reading]) -> Vec<StageTime> {
 fn print_report(r: &Report) {
     if !r.sim.is_empty() {
         println!(
-            "Simulated zoomed views at 2.5 m (errors in minor divisions; 'wrong ok' = error > 1 division with status ok)"
+            "Simulated zoomed views, the paper types at 2.5 m (errors in minor divisions; 'wrong ok' = error > 1 division with status ok)"
         );
         println!(
-            "{:<12} {:<16} {:>6} {:>8} {:>8} {:>8} {:>8} {:>10} {:>9} {:>8}",
+            "{:<16} {:<22} {:>6} {:>8} {:>8} {:>8} {:>8} {:>10} {:>9} {:>8}",
             "gauge",
             "condition",
             "images",
@@ -362,7 +442,7 @@ fn print_report(r: &Report) {
         );
         for c in &r.sim {
             println!(
-                "{:<12} {:<16} {:>6} {:>8.3} {:>8.3} {:>8.3} {:>7.1}% {:>9.1}% {:>9} {:>7.0}%",
+                "{:<16} {:<22} {:>6} {:>8.3} {:>8.3} {:>8.3} {:>7.1}% {:>9.1}% {:>9} {:>7.0}%",
                 c.gauge,
                 c.condition,
                 c.images,
@@ -404,23 +484,24 @@ fn print_report(r: &Report) {
     }
     println!();
     println!("Median time per stage, one core:");
-    println!(
-        "  {:<12} {:>14} {:>16}",
-        "stage", "zoomed views", "real dial crops"
-    );
-    // The stages of the first non-empty set (its total last), then the other's own ones
-    // before that total.
-    let (first, other) = if r.timings.is_empty() {
-        (&r.timings_real_dials, &r.timings)
-    } else {
-        (&r.timings, &r.timings_real_dials)
-    };
-    let mut stages: Vec<&str> = first.iter().map(|t| t.stage.as_str()).collect();
-    for t in other {
-        if !stages.contains(&t.stage.as_str()) {
-            // Before the total, which stays last.
-            let at = stages.len().saturating_sub(1);
-            stages.insert(at, &t.stage);
+    let columns: [(&str, &[StageTime]); 3] = [
+        ("zoomed views", &r.timings),
+        ("water-meter views", &r.timings_water_meter),
+        ("real dial crops", &r.timings_real_dials),
+    ];
+    let columns: Vec<_> = columns.into_iter().filter(|c| !c.1.is_empty()).collect();
+    // Every column's stages in the order they ran, the total last.
+    let mut stages: Vec<&str> = Vec::new();
+    for (_, times) in &columns {
+        for t in times.iter() {
+            if !stages.contains(&t.stage.as_str()) {
+                let at = if stages.last() == Some(&"total") {
+                    stages.len() - 1
+                } else {
+                    stages.len()
+                };
+                stages.insert(at, &t.stage);
+            }
         }
     }
     let cell = |times: &[StageTime], stage: &str| {
@@ -429,13 +510,17 @@ fn print_report(r: &Report) {
             .find(|t| t.stage == stage)
             .map_or("-".to_string(), |t| format!("{:.2} ms", t.median_ms))
     };
+    print!("  {:<12}", "stage");
+    for (title, _) in &columns {
+        print!(" {title:>18}");
+    }
+    println!();
     for stage in stages {
-        println!(
-            "  {:<12} {:>14} {:>16}",
-            stage,
-            cell(&r.timings, stage),
-            cell(&r.timings_real_dials, stage)
-        );
+        print!("  {stage:<12}");
+        for (_, times) in &columns {
+            print!(" {:>18}", cell(times, stage));
+        }
+        println!();
     }
 }
 

@@ -5,10 +5,11 @@
 //!   [`Reading`] with a [`Status`] (`ok`, `uncertain`, `unread`), an uncertainty and, when
 //!   not `ok`, the reason.
 //! - The stages, each a tested function of its own: [`decode`] (defensive loading),
-//!   [`dial`] (circle Hough), [`locate`] (a small dial in a wider view), [`ring`] (the printed ring's centre, for dials without a
-//!   template), [`ncc`] (multi-scale zero-mean NCC), [`features`] (SURF, ORB,
-//!   RANSAC homography), [`align`] (its dense photometric refinement), [`polar`] (front-view unwrapping), [`pointer`] (pivot-constrained
-//!   Hough and axis fit), [`thin`] (Zhang-Suen), [`scale`] (ticks and value).
+//!   [`dial`] (circle Hough), [`locate`] (a small dial in a wider view), [`ring`] (the
+//!   printed ring's centre, for dials without a template), [`ncc`] (multi-scale zero-mean
+//!   NCC), [`features`] (SURF, ORB, RANSAC homography), [`align`] (its dense photometric
+//!   refinement), [`polar`] (front-view unwrapping), [`pointer`] (pivot-constrained Hough
+//!   and axis fit), [`thin`] (Zhang-Suen), [`scale`] (ticks and value).
 //!
 //! This crate knows nothing of robots, networks, storage or the simulator (which its tests
 //! use to make images).

@@ -4,8 +4,9 @@
 //! tight crop: the dial filling most of the image (the real water-meter crops). In a zoomed
 //! PTZ frame a 14 mm sub-dial may fill a third of the frame, and the largest circle there is
 //! the housing, or none at all. So the dial is found first: among the circles of the frame,
-//! the smallest that holds nearly all of the pointer's colour, with the pointer reaching its
-//! centre (the pivot), is the dial; the frame is then cropped to it.
+//! the best supported one that holds nearly all of the pointer's colour, with the pointer
+//! reaching its centre (the pivot) and its tip as far out as the spec's pointer length says,
+//! is the dial; the frame is then cropped to it.
 
 use image::RgbImage;
 
@@ -87,9 +88,9 @@ pub struct DialRegion {
     pub circle: Circle,
 }
 
-/// The dial whose pointer has chromaticity `direction` and the `footprint` on it, when it is small in `image` (a radius under
-/// [`LocateOptions::tight_radius`] of the shorter side); `None` when no circle holds the
-/// pointer or the dial already fills the image.
+/// The dial whose pointer has chromaticity `direction` and the `footprint` on it, when it
+/// is small in `image` (a radius under [`LocateOptions::tight_radius`] of the shorter
+/// side); `None` when no circle holds the pointer or the dial already fills the image.
 pub fn locate_by_pointer(
     image: &RgbImage,
     gray: &GrayF32,

@@ -88,6 +88,12 @@ impl Default for ReadOptions {
 /// A dial located in a wider view is read from its region reduced to this side, pixels.
 const LOCATED_SIDE_PX: f64 = 200.0;
 
+/// A tight crop of a dial without a template is read enlarged to at least this side,
+/// pixels. On the real water-meter crops (92-215 px), MAE 0.0624 / 0.0654 -> 0.0599 /
+/// 0.0644 on the two halves (even and odd sequence numbers); 160 and 180 read alike, for
+/// more time.
+const MIN_VIEW_SIDE_PX: f64 = 140.0;
+
 /// A reader for one gauge type: prepares its template once, then reads many images.
 pub struct Reader {
     spec: GaugeSpec,
@@ -167,6 +173,11 @@ impl Reader {
             let locate_ms = ms_since(start);
             let mut reading = match region {
                 Some(region) => self.read_located(image, &region),
+                // The ring's radial profile and the pointer's polar samples are coarse on
+                // the smallest crops (92 px): read those enlarged.
+                None if image.width().max(image.height()) < MIN_VIEW_SIDE_PX as u32 => {
+                    self.read_resized(image, MIN_VIEW_SIDE_PX)
+                }
                 None => self.read_view(image),
             };
             reading
@@ -184,19 +195,11 @@ impl Reader {
         let [w, h] = region.size_px;
         let crop = image::imageops::crop_imm(image, x, y, w, h).to_image();
         // Read at the size of the tight crops the templateless steps were made on (92-215
-        // px): larger costs time and gains nothing.
-        let scale = (LOCATED_SIDE_PX / w.max(h) as f64).min(1.0);
-        let crop = if scale < 1.0 {
-            let (sw, sh) = (
-                ((w as f64 * scale).round() as u32).max(1),
-                ((h as f64 * scale).round() as u32).max(1),
-            );
-            image::imageops::resize(&crop, sw, sh, image::imageops::FilterType::Triangle)
-        } else {
-            crop
-        };
-        let scale = crop.width() as f64 / w as f64;
-        let mut reading = self.read_view(&crop).from_crop([x as f64, y as f64], scale);
+        // px): larger costs time and gains nothing, smaller is enlarged as those are.
+        let side = (w.max(h) as f64).clamp(MIN_VIEW_SIDE_PX, LOCATED_SIDE_PX);
+        let mut reading = self
+            .read_resized(&crop, side)
+            .from_crop([x as f64, y as f64], 1.0);
         // A crop assumed face on is how a tight crop without a rim is read; a dial located
         // in a wider view whose rim is not found in its region leans by an unknown angle
         // (200 simulated views: mean error 0.91 dial units this way, 0.21 where the rim was
@@ -211,6 +214,27 @@ impl Reader {
         reading.evidence.located_px = Some([x, y, w, h]);
         reading
     }
+    /// Reads `image` resized to a longer side of `long_side_px`, in `image`'s pixels.
+    fn read_resized(&self, image: &RgbImage, long_side_px: f64) -> Reading {
+        let (w, h) = image.dimensions();
+        let k = long_side_px / w.max(h) as f64;
+        if (k - 1.0).abs() < 1e-9 {
+            return self.read_view(image);
+        }
+        let (rw, rh) = (
+            ((w as f64 * k).round() as u32).max(1),
+            ((h as f64 * k).round() as u32).max(1),
+        );
+        let filter = if k < 1.0 {
+            image::imageops::FilterType::Triangle
+        } else {
+            image::imageops::FilterType::CatmullRom
+        };
+        let resized = image::imageops::resize(image, rw, rh, filter);
+        let k = rw as f64 / w as f64;
+        self.read_view(&resized).from_crop([0.0, 0.0], k)
+    }
+
     /// Reads an image that the dial fills.
     fn read_view(&self, image: &RgbImage) -> Reading {
         let mut t = Timings::default();

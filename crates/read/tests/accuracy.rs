@@ -111,7 +111,7 @@ fn real_water_meter_dials_read_near_their_labels() {
             }
         }
     }
-    // Measured on this subset: MAE 0.060, 98 within 0.2, none unread, none wrong but ok.
+    // Measured on this subset: MAE 0.059, 98 within 0.2, none unread, none wrong but ok.
     let mae = sum / n.max(1) as f64;
     assert!(unread <= 3, "{unread} of 100 unread");
     assert!(mae < 0.08, "MAE {mae:.3} dial units");

@@ -108,6 +108,38 @@ impl Homography {
         (mapped[0].is_finite() && mapped[1].is_finite()).then_some(mapped)
     }
 
+    /// The Jacobian `[[du/dx, du/dy], [dv/dx, dv/dy]]` at `p`, `None` at infinity.
+    pub fn jacobian(&self, p: [f64; 2]) -> Option<[[f64; 2]; 2]> {
+        let m = &self.0;
+        let [x, y] = p;
+        let w = m[(2, 0)] * x + m[(2, 1)] * y + m[(2, 2)];
+        let [u, v] = self.apply(p)?;
+        let row = |r: usize, t: f64| {
+            [
+                (m[(r, 0)] - t * m[(2, 0)]) / w,
+                (m[(r, 1)] - t * m[(2, 1)]) / w,
+            ]
+        };
+        Some([row(0, u), row(1, v)])
+    }
+
+    /// The local squeeze at `p`: the smaller over the larger singular value of the
+    /// Jacobian (1 where a circle maps to a circle, the cosine of the view angle for a plane
+    /// seen at an angle), with the Jacobian's determinant; `None` at infinity or where the
+    /// map collapses.
+    pub fn squeeze_at(&self, p: [f64; 2]) -> Option<(f64, f64)> {
+        let [[a, b], [c, d]] = self.jacobian(p)?;
+        let det = a * d - b * c;
+        let sum2 = a * a + b * b + c * c + d * d;
+        if !(sum2.is_finite() && sum2 > 0.0) {
+            return None;
+        }
+        // Singular values: s1^2 + s2^2 = sum2, s1 s2 = |det|.
+        let root = (sum2 * sum2 - 4.0 * det * det).max(0.0).sqrt();
+        let (s1_2, s2_2) = ((sum2 + root) / 2.0, (sum2 - root) / 2.0);
+        Some(((s2_2 / s1_2).sqrt(), det))
+    }
+
     /// The inverse transform, normalised; `None` if the matrix is (numerically) singular.
     pub fn inverse(&self) -> Option<Homography> {
         let norm = self.0.norm();

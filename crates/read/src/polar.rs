@@ -54,23 +54,11 @@ impl FaceToImage {
     }
 
     /// Minor over major axis of the ellipse the dial's circle maps to near the pivot (1 for
-    /// a dial seen face on): the map's local linear part's singular values.
+    /// a dial seen face on).
     pub fn axis_ratio(&self) -> f64 {
-        let h = &self.image_from_face_mm.0;
-        let w = h[(2, 2)];
-        if w.abs() < 1e-12 {
-            return 1.0;
-        }
-        // Jacobian at the face origin.
-        let j = nalgebra::Matrix2::new(
-            (h[(0, 0)] - h[(2, 0)] * h[(0, 2)] / w) / w,
-            (h[(0, 1)] - h[(2, 1)] * h[(0, 2)] / w) / w,
-            (h[(1, 0)] - h[(2, 0)] * h[(1, 2)] / w) / w,
-            (h[(1, 1)] - h[(2, 1)] * h[(1, 2)] / w) / w,
-        );
-        let sv = j.singular_values();
-        let (lo, hi) = (sv[0].min(sv[1]), sv[0].max(sv[1]));
-        if hi > 0.0 { lo / hi } else { 1.0 }
+        self.image_from_face_mm
+            .squeeze_at([0.0, 0.0])
+            .map_or(1.0, |(squeeze, _)| squeeze)
     }
 
     /// The same map shifted in the image so that the pivot (face origin) lands on `pivot_px`;

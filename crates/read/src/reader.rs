@@ -14,7 +14,7 @@ use crate::dial::{
     CircleOptions, DIAL_CANDIDATES, RimOptions, find_circles, fit_ellipse, pick_dial, rim_points,
 };
 use crate::error::ReadError;
-use crate::gray::gray_from_rgb;
+use crate::gray::{GrayF32, gray_from_rgb};
 use crate::locate::{DialRegion, LocateOptions, PointerFootprint, locate_by_pointer};
 use crate::pointer::{
     PointerContrast, column_scores, depths, fit_axis, likeness_from_depths, peaks, wrap_deg,
@@ -178,7 +178,7 @@ impl Reader {
                 None if image.width().max(image.height()) < MIN_VIEW_SIDE_PX as u32 => {
                     self.read_resized(image, MIN_VIEW_SIDE_PX)
                 }
-                None => self.read_view(image),
+                None => self.read_view(image, gray),
             };
             reading
                 .timings_ms
@@ -186,7 +186,7 @@ impl Reader {
                 .insert(0, ("locate".to_string(), locate_ms));
             return reading;
         }
-        self.read_view(image)
+        self.read_view(image, gray_from_rgb(image))
     }
 
     /// Reads the dial located in `region` of `image`, in the image's pixels.
@@ -214,12 +214,13 @@ impl Reader {
         reading.evidence.located_px = Some([x, y, w, h]);
         reading
     }
+
     /// Reads `image` resized to a longer side of `long_side_px`, in `image`'s pixels.
     fn read_resized(&self, image: &RgbImage, long_side_px: f64) -> Reading {
         let (w, h) = image.dimensions();
         let k = long_side_px / w.max(h) as f64;
         if (k - 1.0).abs() < 1e-9 {
-            return self.read_view(image);
+            return self.read_view(image, gray_from_rgb(image));
         }
         let (rw, rh) = (
             ((w as f64 * k).round() as u32).max(1),
@@ -232,16 +233,16 @@ impl Reader {
         };
         let resized = image::imageops::resize(image, rw, rh, filter);
         let k = rw as f64 / w as f64;
-        self.read_view(&resized).from_crop([0.0, 0.0], k)
+        self.read_view(&resized, gray_from_rgb(&resized))
+            .from_crop([0.0, 0.0], k)
     }
 
-    /// Reads an image that the dial fills.
-    fn read_view(&self, image: &RgbImage) -> Reading {
+    /// Reads an image that the dial fills, with its grey version `gray`.
+    fn read_view(&self, image: &RgbImage, gray: GrayF32) -> Reading {
         let mut t = Timings::default();
         let mut ev = Evidence::default();
         let unit = self.spec.unit.as_str();
         let mut watch = Stopwatch::start();
-        let gray = gray_from_rgb(image);
         let (w, h) = image.dimensions();
         let mut circle_options = self.options.circle.clone();
         // A zoomed view: the dial fills most of the frame, so a circle under a quarter of

@@ -265,39 +265,14 @@ fn adaptive_iterations(inliers: usize, n: usize, confidence: f64) -> usize {
     }
 }
 
-/// The Jacobian `[[du/dx, du/dy], [dv/dx, dv/dy]]` of `h` at `p`, `None` at infinity.
-fn jacobian(h: &Homography, p: [f64; 2]) -> Option<[[f64; 2]; 2]> {
-    let m = &h.0;
-    let [x, y] = p;
-    let w = m[(2, 0)] * x + m[(2, 1)] * y + m[(2, 2)];
-    let [u, v] = h.apply(p)?;
-    let row = |r: usize, t: f64| {
-        [
-            (m[(r, 0)] - t * m[(2, 0)]) / w,
-            (m[(r, 1)] - t * m[(2, 1)]) / w,
-        ]
-    };
-    Some([row(0, u), row(1, v)])
-}
-
 /// Whether `h` is a plausible view of the plane near `p`: it neither mirrors nor folds it
 /// (positive Jacobian determinant) and squeezes it at most to [`MIN_SINGULAR_RATIO`] in one
 /// direction (the plane seen less obliquely than about 78 degrees). Nearly rank-one
 /// homographies, which map a spread of template points onto an image line (the pointer, an
 /// edge) and gather spurious inliers along it, fail this.
 fn plausible_at(h: &Homography, p: [f64; 2]) -> bool {
-    let Some([[a, b], [c, d]]) = jacobian(h, p) else {
-        return false;
-    };
-    let det = a * d - b * c;
-    let sum2 = a * a + b * b + c * c + d * d;
-    if !(det > 0.0 && sum2.is_finite()) {
-        return false;
-    }
-    // Singular values: s1^2 + s2^2 = sum2, s1 s2 = det.
-    let root = (sum2 * sum2 - 4.0 * det * det).max(0.0).sqrt();
-    let (s1_2, s2_2) = ((sum2 + root) / 2.0, (sum2 - root) / 2.0);
-    s2_2 >= MIN_SINGULAR_RATIO * MIN_SINGULAR_RATIO * s1_2
+    h.squeeze_at(p)
+        .is_some_and(|(squeeze, det)| det > 0.0 && squeeze >= MIN_SINGULAR_RATIO)
 }
 
 #[cfg(test)]

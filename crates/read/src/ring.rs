@@ -53,7 +53,7 @@ impl RingSearch {
 pub struct RingCentre {
     /// Continuous pixel coordinates.
     pub center_px: [f64; 2],
-    /// Variance of the radial darkness profile about the centre (coverage-weighted).
+    /// Variance of the radial darkness profile about the centre (weighted by coverage squared).
     pub score: f64,
     /// The same about the guess, for comparison.
     pub guess_score: f64,
@@ -120,8 +120,8 @@ impl Weighted {
     }
 }
 
-/// The sharpness of the radial profile of `dark` about `center`: the coverage-weighted
-/// variance over radii of the weighted mean darkness over angles. Samples outside the image
+/// The sharpness of the radial profile of `dark` about `center`: the variance over radii,
+/// each weighted by the square of its coverage, of the weighted mean darkness over angles. Samples outside the image
 /// do not count; `weight` (same size as `dark`, in `[0, 1]`) discounts masked pixels.
 pub fn profile_sharpness(
     dark: &GrayF32,
@@ -185,7 +185,12 @@ fn sharpness(
     profile[..radii]
         .iter()
         .zip(&coverage[..radii])
-        .map(|(p, c)| (p - mean).powi(2) * c)
+        // Each radius by the square of its coverage: a radius seen over few samples (most
+        // of it masked pointer or off the image) has a noisy mean, and a wide pointer's dark
+        // fringe there must not outweigh the rings (real water-meter crops: MAE 0.0619 ->
+        // 0.0604 dial units, 0.0602 / 0.0644 -> 0.0584 / 0.0629 on the two halves, against
+        // 0.0610 at the power 1.5 and 0.0606 at 3).
+        .map(|(p, c)| (p - mean).powi(2) * c * c)
         .sum()
 }
 

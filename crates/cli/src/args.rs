@@ -107,6 +107,14 @@ pub struct TrainDetectorArgs {
     /// class rows learn, so the boxes and objectness stay exactly as they were.
     #[arg(long)]
     pub type_head_only: bool,
+    /// Add the stride-8 head for small gauges to the network (--init weights without it, or
+    /// a new network): fresh layers and three anchors clustered from the small training boxes.
+    #[arg(long = "add-stride8-head")]
+    pub add_stride8_head: bool,
+    /// A stride-8 head stage: only that head learns, so the paper's two heads give exactly
+    /// what they gave (with --add-stride8-head, or weights that have the head).
+    #[arg(long = "stride8-head-only")]
+    pub stride8_head_only: bool,
     /// Adam's learning rate.
     #[arg(long, default_value_t = 1e-3)]
     pub lr: f64,

@@ -140,7 +140,7 @@ impl Detector {
         let heads = self.net.forward(&input);
         let num_classes = self.classes.len();
         let mut candidates: Vec<Candidate> = Vec::new();
-        for (s, map) in [&heads.coarse, &heads.fine].into_iter().enumerate() {
+        for (s, map) in heads.maps.iter().enumerate() {
             candidates.extend(decode_map(
                 &map.values,
                 (map.height, map.width),

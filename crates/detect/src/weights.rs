@@ -56,7 +56,8 @@ pub struct WeightHeader {
     /// Class names, in the order of the network's class outputs.
     pub classes: Vec<String>,
     /// Anchor sizes `[w, h]` in network-input pixels: the first three for the stride-32
-    /// output, the next three for the stride-16 output.
+    /// output, the next three for the stride-16 output, and three more for the stride-8
+    /// output of a network that has one.
     pub anchors_px: Vec<[f32; 2]>,
     /// Storage precision of the values.
     pub precision: StoredPrecision,
@@ -72,7 +73,7 @@ pub struct WeightHeader {
 pub struct DetectorWeights {
     /// Class names.
     pub classes: Vec<String>,
-    /// Anchors, see [`WeightHeader::anchors_px`].
+    /// Anchors, see [`WeightHeader::anchors_px`]; their number gives the output scales.
     pub anchors_px: Vec<[f32; 2]>,
     /// Tensors by name.
     pub tensors: BTreeMap<String, WeightTensor>,
@@ -81,6 +82,12 @@ pub struct DetectorWeights {
 }
 
 impl DetectorWeights {
+    /// Output scales of the network by the anchors: 2 (the paper's) or 3 (with the
+    /// stride-8 head); `None` for another number of anchors (a loaded file has one of the two).
+    pub fn scales(&self) -> Option<usize> {
+        crate::arch::scales_for_anchors(self.anchors_px.len())
+    }
+
     /// The tensor `name`, or an error naming it.
     pub fn tensor(&self, name: &str) -> Result<&WeightTensor, DetectError> {
         self.tensors
@@ -183,11 +190,13 @@ impl DetectorWeights {
         if !data.is_empty() {
             return Err(bad(format!("{} bytes after the last tensor", data.len())));
         }
-        if header.anchors_px.len() != crate::arch::ANCHORS_PER_SCALE * crate::arch::STRIDES.len() {
+        if crate::arch::scales_for_anchors(header.anchors_px.len()).is_none() {
+            let per = crate::arch::ANCHORS_PER_SCALE;
             return Err(bad(format!(
-                "{} anchors, expected {}",
+                "{} anchors, expected {} (the paper's two scales) or {} (with the stride-8 head)",
                 header.anchors_px.len(),
-                crate::arch::ANCHORS_PER_SCALE * crate::arch::STRIDES.len()
+                per * crate::arch::PAPER_SCALES,
+                per * crate::arch::STRIDES.len()
             )));
         }
         if header.classes.is_empty() {
@@ -279,5 +288,17 @@ mod tests {
         longer.push(0);
         assert!(DetectorWeights::from_bytes(&longer).is_err());
         assert!(DetectorWeights::from_bytes(b"GIF89a.........").is_err());
+    }
+
+    #[test]
+    fn nine_anchors_load_as_three_scales_and_other_counts_are_refused() {
+        let mut w = sample();
+        assert_eq!(w.scales(), Some(2));
+        w.anchors_px = vec![[8.0, 8.0]; 9];
+        let back = DetectorWeights::from_bytes(&w.to_bytes(StoredPrecision::F32)).unwrap();
+        assert_eq!(back.scales(), Some(3));
+        w.anchors_px.pop();
+        let e = DetectorWeights::from_bytes(&w.to_bytes(StoredPrecision::F32)).unwrap_err();
+        assert!(e.to_string().contains("8 anchors"), "{e}");
     }
 }

@@ -1,19 +1,27 @@
-//! The YOLOv3 loss: each gauge is assigned to the anchor (of six, over both scales) whose
-//! shape fits it best and to the cell holding its centre; that prediction learns the box
-//! (logistic centre offsets, log-size ratios) and the class; every other prediction learns
-//! "no object", except those already overlapping a gauge by IoU 0.5 (ignored, as in YOLOv3).
+//! The YOLOv3 loss: each gauge is assigned to the anchor (of six, over the paper's two
+//! scales) whose shape fits it best and to the cell holding its centre; that prediction
+//! learns the box (logistic centre offsets, log-size ratios) and the class; every other
+//! prediction learns "no object", except those already overlapping a gauge by IoU 0.5
+//! (ignored, as in YOLOv3). With the stride-8 head, a gauge under [`FINEST_MAX_SIDE_PX`] is
+//! also assigned to the best of that head's three anchors: the paper's heads learn what they
+//! learnt before, and the new head learns the small gauges beside them (non-maximum
+//! suppression merges the two boxes at inference).
 
 use burn::prelude::*;
 use burn::tensor::TensorData;
 use burn::tensor::activation::{log_sigmoid, log_softmax};
 use gaugebot_detect::anchors::shape_iou;
-use gaugebot_detect::arch::{ANCHORS_PER_SCALE, STRIDES, values_per_anchor};
+use gaugebot_detect::arch::{ANCHORS_PER_SCALE, PAPER_SCALES, STRIDES, values_per_anchor};
 use gaugebot_detect::boxes::{BoxPx, iou};
 
 use crate::data::LabelledBox;
 
 /// A prediction overlapping a gauge by more than this is not punished as a false one.
 pub const IGNORE_IOU: f32 = 0.5;
+
+/// Gauges whose longer side is under this many input pixels are the stride-8 head's too
+/// (three of its cells; the 16-40 px gauges of a wide view are 11-27 px at a 512 px input).
+pub const FINEST_MAX_SIDE_PX: f32 = 24.0;
 
 /// Targets of one output scale, flattened in the network's `[batch, anchor, y, x]` order.
 #[derive(Debug, Clone, Default)]
@@ -49,19 +57,26 @@ impl LossTerms {
     }
 }
 
-/// Builds the targets of both scales. `raw` are the head outputs as plain values (for the
-/// ignore rule), `[batch, 3 (5 + C), h, w]` each, `sides` their `(h, w)`.
+/// Builds the targets of every scale. `raw` are the head outputs as plain values (for the
+/// ignore rule), `[batch, 3 (5 + C), h, w]` each, coarsest first, `sides` their `(h, w)`;
+/// `anchors_px` has three per scale.
 pub fn build_targets(
     boxes: &[Vec<LabelledBox>],
-    raw: [&[f32]; 2],
-    sides: [(usize, usize); 2],
+    raw: &[&[f32]],
+    sides: &[(usize, usize)],
     anchors_px: &[[f32; 2]],
     num_classes: usize,
     input_px: [usize; 2],
-) -> [ScaleTargets; 2] {
+) -> Vec<ScaleTargets> {
+    assert_eq!(raw.len(), sides.len(), "one raw output per scale");
+    assert_eq!(
+        anchors_px.len(),
+        ANCHORS_PER_SCALE * sides.len(),
+        "three anchors per scale"
+    );
     let batch = boxes.len();
     let vpa = values_per_anchor(num_classes);
-    let mut out: [ScaleTargets; 2] = Default::default();
+    let mut out: Vec<ScaleTargets> = vec![ScaleTargets::default(); sides.len()];
     for (s, t) in out.iter_mut().enumerate() {
         let (h, w) = sides[s];
         let n = batch * ANCHORS_PER_SCALE * h * w;
@@ -102,36 +117,46 @@ pub fn build_targets(
         }
     }
     let area = (input_px[0] * input_px[1]) as f32;
+    let best_of = |size: [f32; 2], range: std::ops::Range<usize>| {
+        range
+            .max_by(|&i, &j| {
+                shape_iou(size, anchors_px[i]).total_cmp(&shape_iou(size, anchors_px[j]))
+            })
+            .expect("there are anchors")
+    };
+    let paper = 0..ANCHORS_PER_SCALE * PAPER_SCALES.min(sides.len());
+    let finest = ANCHORS_PER_SCALE * PAPER_SCALES..anchors_px.len();
     for (b, gts) in boxes.iter().enumerate() {
         for g in gts {
             let Some(class) = g.class else { continue };
             let size = [g.bbox.w, g.bbox.h];
-            let best = (0..anchors_px.len())
-                .max_by(|&i, &j| {
-                    shape_iou(size, anchors_px[i]).total_cmp(&shape_iou(size, anchors_px[j]))
-                })
-                .expect("there are anchors");
-            let (s, a) = (best / ANCHORS_PER_SCALE, best % ANCHORS_PER_SCALE);
-            let (h, w) = sides[s];
-            let stride = STRIDES[s] as f32;
-            let [cx, cy] = g.bbox.center();
-            let gx = ((cx / stride) as usize).min(w - 1);
-            let gy = ((cy / stride) as usize).min(h - 1);
-            let t = &mut out[s];
-            let i = ((b * ANCHORS_PER_SCALE + a) * h + gy) * w + gx;
-            t.objectness[i] = 1.0;
-            t.objectness_weight[i] = 1.0;
-            t.box_targets[0][i] = (cx / stride - gx as f32).clamp(0.0, 1.0);
-            t.box_targets[1][i] = (cy / stride - gy as f32).clamp(0.0, 1.0);
-            t.box_targets[2][i] = (g.bbox.w / anchors_px[best][0]).ln();
-            t.box_targets[3][i] = (g.bbox.h / anchors_px[best][1]).ln();
-            t.box_weight[i] = 2.0 - g.bbox.area() / area;
-            let plane = h * w;
-            let base = (b * ANCHORS_PER_SCALE + a) * num_classes * plane + gy * w + gx;
-            for c in 0..num_classes {
-                t.class_one_hot[base + c * plane] = if c == class { 1.0 } else { 0.0 };
+            let mut assigned = vec![best_of(size, paper.clone())];
+            if !finest.is_empty() && size[0].max(size[1]) < FINEST_MAX_SIDE_PX {
+                assigned.push(best_of(size, finest.clone()));
             }
-            t.positives += 1;
+            for best in assigned {
+                let (s, a) = (best / ANCHORS_PER_SCALE, best % ANCHORS_PER_SCALE);
+                let (h, w) = sides[s];
+                let stride = STRIDES[s] as f32;
+                let [cx, cy] = g.bbox.center();
+                let gx = ((cx / stride) as usize).min(w - 1);
+                let gy = ((cy / stride) as usize).min(h - 1);
+                let t = &mut out[s];
+                let i = ((b * ANCHORS_PER_SCALE + a) * h + gy) * w + gx;
+                t.objectness[i] = 1.0;
+                t.objectness_weight[i] = 1.0;
+                t.box_targets[0][i] = (cx / stride - gx as f32).clamp(0.0, 1.0);
+                t.box_targets[1][i] = (cy / stride - gy as f32).clamp(0.0, 1.0);
+                t.box_targets[2][i] = (g.bbox.w / anchors_px[best][0]).ln();
+                t.box_targets[3][i] = (g.bbox.h / anchors_px[best][1]).ln();
+                t.box_weight[i] = 2.0 - g.bbox.area() / area;
+                let plane = h * w;
+                let base = (b * ANCHORS_PER_SCALE + a) * num_classes * plane + gy * w + gx;
+                for c in 0..num_classes {
+                    t.class_one_hot[base + c * plane] = if c == class { 1.0 } else { 0.0 };
+                }
+                t.positives += 1;
+            }
         }
     }
     out
@@ -219,7 +244,7 @@ mod tests {
         let sides = [(4, 7), (8, 14)];
         let raw0 = vec![-10.0; 3 * (5 + c) * 4 * 7];
         let raw1 = vec![-10.0; 3 * (5 + c) * 8 * 14];
-        let t = build_targets(&boxes, [&raw0, &raw1], sides, &anchors, c, [224, 128]);
+        let t = build_targets(&boxes, &[&raw0, &raw1], &sides, &anchors, c, [224, 128]);
         assert_eq!(t[0].positives, 0);
         assert_eq!(t[1].positives, 1);
         // Anchor 3 is the first of the fine scale; cell (100 / 16, 60 / 16) = (6, 3).
@@ -230,6 +255,51 @@ mod tests {
         let plane = 8 * 14;
         assert_eq!(t[1].class_one_hot[plane + i], 1.0);
         assert_eq!(t[1].class_one_hot[i], 0.0);
+    }
+
+    #[test]
+    fn a_small_gauge_is_also_the_stride_8_head_s_and_a_large_one_is_not() {
+        let anchors = [
+            [200.0, 200.0],
+            [120.0, 120.0],
+            [80.0, 80.0],
+            [40.0, 40.0],
+            [20.0, 20.0],
+            [10.0, 10.0],
+            [18.0, 18.0],
+            [12.0, 12.0],
+            [7.0, 7.0],
+        ];
+        let c = 1;
+        let sides = [(4, 7), (8, 14), (16, 28)];
+        let raws: Vec<Vec<f32>> = sides
+            .iter()
+            .map(|&(h, w)| vec![-10.0; 3 * (5 + c) * h * w])
+            .collect();
+        let raw: Vec<&[f32]> = raws.iter().map(|r| r.as_slice()).collect();
+        let targets = |w: f32| {
+            let boxes = vec![vec![LabelledBox {
+                bbox: BoxPx::from_center(100.0, 60.0, w, w),
+                class: Some(0),
+            }]];
+            build_targets(&boxes, &raw, &sides, &anchors, c, [224, 128])
+        };
+        let small = targets(13.0);
+        assert_eq!(
+            small.iter().map(|t| t.positives).collect::<Vec<_>>(),
+            [0, 1, 1]
+        );
+        // On the stride-8 grid: anchor 1 (12 px) of that scale, cell (100 / 8, 60 / 8).
+        let i = (28 * 16) + 7 * 28 + 12;
+        assert_eq!(small[2].objectness[i], 1.0);
+        assert!((small[2].box_targets[2][i] - (13.0f32 / 12.0).ln()).abs() < 1e-6);
+        // The paper's scales learn it as before: the 10 px anchor of the stride-16 grid.
+        assert_eq!(small[1].objectness[(2 * 8 + 3) * 14 + 6], 1.0);
+        let large = targets(40.0);
+        assert_eq!(
+            large.iter().map(|t| t.positives).collect::<Vec<_>>(),
+            [0, 1, 0]
+        );
     }
 
     #[test]

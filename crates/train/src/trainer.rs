@@ -12,14 +12,14 @@ use burn::optim::{AdamConfig, GradientsParams};
 use burn::prelude::*;
 use burn::tensor::TensorData;
 use gaugebot_detect::anchors::{kmeans_anchors, mean_best_iou};
-use gaugebot_detect::arch::{ANCHORS_PER_SCALE, STRIDES};
+use gaugebot_detect::arch::{ANCHORS_PER_SCALE, PAPER_SCALES, STRIDES};
 use gaugebot_detect::weights::{DetectorWeights, StoredPrecision};
 use gaugebot_sim::rng::{Rng, mix64};
 use rayon::prelude::*;
 
 use crate::data::{AugmentOptions, Augmented, Example, augment, load_dataset};
 use crate::error::TrainError;
-use crate::loss::{build_targets, scale_loss};
+use crate::loss::{FINEST_MAX_SIDE_PX, LossTerms, build_targets, scale_loss};
 use crate::model::YoloTinyDw;
 
 /// How to train.
@@ -54,6 +54,12 @@ pub struct TrainConfig {
     /// and without weight decay, so boxes and objectness stay exactly as they were
     /// ([`YoloTinyDw::with_only_outputs_trainable`]).
     pub type_head_only: bool,
+    /// Add the stride-8 head to the network (fresh layers and three anchors of the small
+    /// training boxes); kept if the network already has it.
+    pub add_finest_head: bool,
+    /// A stride-8 head stage: only that head learns, so the paper's two heads give exactly
+    /// what they gave ([`YoloTinyDw::with_only_finest_head_trainable`]).
+    pub finest_head_only: bool,
 }
 
 /// Where the cosine decay ends, as a fraction of the learning rate.
@@ -147,7 +153,7 @@ pub fn train(
     let ckpt_path = path_with(&config.out, ".ckpt");
     let log_path = path_with(&config.out, ".log.csv");
     let device = Device::flex().autodiff();
-    let (mut model, anchors, start) = if config.resume {
+    let (mut model, mut anchors, start) = if config.resume {
         let w = DetectorWeights::load(&ckpt_path)?;
         let step = w.training.get("step").and_then(|v| v.as_u64()).unwrap_or(0) as usize;
         (
@@ -164,8 +170,22 @@ pub fn train(
         )
     } else {
         let anchors = anchors_for(&examples, &config.augment);
-        (YoloTinyDw::new(classes.len(), &device), anchors, 0)
+        (
+            YoloTinyDw::new(classes.len(), PAPER_SCALES, &device),
+            anchors,
+            0,
+        )
     };
+    if config.add_finest_head && model.scales() == PAPER_SCALES {
+        model = model.with_finest_head(classes.len(), &device);
+        anchors.extend(finest_anchors_for(&examples, &config.augment));
+    }
+    let scales = model.scales();
+    if config.finest_head_only && scales == PAPER_SCALES {
+        return Err(TrainError::BadConfig {
+            reason: "a stride-8 head stage needs a network with that head: add it (--add-stride8-head) or start from weights that have it".into(),
+        });
+    }
     let mut log = fs::OpenOptions::new()
         .create(true)
         .append(true)
@@ -186,6 +206,9 @@ pub fn train(
     }
     if config.type_head_only {
         model = model.with_only_outputs_trainable();
+    }
+    if config.finest_head_only {
+        model = model.with_only_finest_head_trainable();
     }
     // Adam's moments start afresh on resumption (only the weights are checkpointed); the
     // warm-up below smooths that restart. A type-head stage has no weight decay: it would
@@ -228,34 +251,40 @@ pub fn train(
             TensorData::new(flat, [config.batch, 3, side, side]),
             &device,
         );
-        let (coarse, fine) = model.forward(input);
-        let raw_coarse = values_of(&coarse);
-        let raw_fine = values_of(&fine);
-        let sides = [
-            (side / STRIDES[0], side / STRIDES[0]),
-            (side / STRIDES[1], side / STRIDES[1]),
-        ];
+        let maps = model.forward(input);
+        let raws: Vec<Vec<f32>> = maps.iter().map(values_of).collect();
+        let raw: Vec<&[f32]> = raws.iter().map(|r| r.as_slice()).collect();
+        let sides: Vec<(usize, usize)> = STRIDES[..scales]
+            .iter()
+            .map(|&s| (side / s, side / s))
+            .collect();
         let boxes: Vec<_> = crops.iter().map(|c| c.boxes.clone()).collect();
-        let targets = build_targets(
-            &boxes,
-            [&raw_coarse, &raw_fine],
-            sides,
-            &anchors,
-            classes.len(),
-            [side, side],
-        );
-        let t0 = scale_loss(coarse, &targets[0], classes.len());
-        let t1 = scale_loss(fine, &targets[1], classes.len());
-        let scalar = |a: &Tensor<1>, b: &Tensor<1>| (a.clone() + b.clone()).into_scalar::<f32>();
+        let targets = build_targets(&boxes, &raw, &sides, &anchors, classes.len(), [side, side]);
+        let terms: Vec<LossTerms> = maps
+            .into_iter()
+            .zip(&targets)
+            .map(|(m, t)| scale_loss(m, t, classes.len()))
+            .collect();
+        let sum = |f: &dyn Fn(&LossTerms) -> f32| terms.iter().map(f).sum::<f32>();
         let (boxes_l, obj_l, cls_l) = (
-            scalar(&t0.boxes, &t1.boxes),
-            scalar(&t0.objectness, &t1.objectness),
-            scalar(&t0.classes, &t1.classes),
+            sum(&|t| t.boxes.clone().into_scalar::<f32>()),
+            sum(&|t| t.objectness.clone().into_scalar::<f32>()),
+            sum(&|t| t.classes.clone().into_scalar::<f32>()),
         );
         let loss = if config.type_head_only {
-            t0.classes.clone() + t1.classes.clone()
+            terms
+                .iter()
+                .map(|t| t.classes.clone())
+                .reduce(|a, b| a + b)
+                .expect("at least two scales")
+        } else if config.finest_head_only {
+            terms.last().expect("the stride-8 scale").total()
         } else {
-            t0.total() + t1.total()
+            terms
+                .iter()
+                .map(|t| t.total())
+                .reduce(|a, b| a + b)
+                .expect("at least two scales")
         };
         let grads = GradientsParams::from_grads(loss.backward(), &model);
         let rate = config.learning_rate * rate_factor(step, start, config);
@@ -274,7 +303,7 @@ pub fn train(
             boxes: boxes_l,
             objectness: obj_l,
             classes: cls_l,
-            positives: targets[0].positives + targets[1].positives,
+            positives: targets.iter().map(|t| t.positives).sum(),
             step_secs: began.elapsed().as_secs_f64(),
             checkpointed,
         };
@@ -298,8 +327,8 @@ pub fn train(
     Ok(config.steps.max(start))
 }
 
-/// Six anchors from the training boxes at the inference scale, largest first.
-fn anchors_for(examples: &[Example], augment: &AugmentOptions) -> Vec<[f32; 2]> {
+/// The training boxes' sizes at the inference scale.
+fn box_sizes(examples: &[Example], augment: &AugmentOptions) -> Vec<[f32; 2]> {
     let mut sizes = Vec::new();
     for ex in examples {
         let s =
@@ -310,9 +339,30 @@ fn anchors_for(examples: &[Example], augment: &AugmentOptions) -> Vec<[f32; 2]> 
             }
         }
     }
-    let anchors = kmeans_anchors(&sizes, ANCHORS_PER_SCALE * STRIDES.len(), 100);
+    sizes
+}
+
+/// The stride-8 head's three anchors: clusters of the training boxes it learns (under
+/// [`FINEST_MAX_SIDE_PX`] at the inference scale), largest first.
+fn finest_anchors_for(examples: &[Example], augment: &AugmentOptions) -> Vec<[f32; 2]> {
+    let small: Vec<[f32; 2]> = box_sizes(examples, augment)
+        .into_iter()
+        .filter(|s| s[0].max(s[1]) < FINEST_MAX_SIDE_PX)
+        .collect();
+    let anchors = kmeans_anchors(&small, ANCHORS_PER_SCALE, 100);
+    if anchors.len() < ANCHORS_PER_SCALE {
+        return vec![[18.0, 18.0], [12.0, 12.0], [8.0, 8.0]];
+    }
+    anchors
+}
+
+/// Six anchors (the paper's two scales) from the training boxes at the inference scale,
+/// largest first.
+fn anchors_for(examples: &[Example], augment: &AugmentOptions) -> Vec<[f32; 2]> {
+    let sizes = box_sizes(examples, augment);
+    let anchors = kmeans_anchors(&sizes, ANCHORS_PER_SCALE * PAPER_SCALES, 100);
     debug_assert!(mean_best_iou(&sizes, &anchors) > 0.0);
-    if anchors.len() < ANCHORS_PER_SCALE * STRIDES.len() {
+    if anchors.len() < ANCHORS_PER_SCALE * PAPER_SCALES {
         // Too few boxes to cluster (tiny test sets): spread fixed sizes instead.
         return vec![
             [160.0, 160.0],
@@ -352,6 +402,8 @@ mod tests {
             resume: false,
             init_from: None,
             type_head_only: false,
+            add_finest_head: false,
+            finest_head_only: false,
         }
     }
 

@@ -30,7 +30,12 @@ pub fn run(args: &TrainDetectorArgs) -> anyhow::Result<()> {
         resume: args.resume,
         init_from: args.init.clone(),
         type_head_only: args.type_head_only,
+        add_finest_head: args.add_stride8_head,
+        finest_head_only: args.stride8_head_only,
     };
+    if args.type_head_only && args.stride8_head_only {
+        anyhow::bail!("--type-head-only and --stride8-head-only train different layers: give one");
+    }
     if args.type_head_only && args.init.is_none() && !args.resume {
         anyhow::bail!(
             "--type-head-only trains the types of a trained detector: give --init WEIGHTS or --resume"

@@ -17,7 +17,7 @@
 //! `[out, in / groups, kh, kw]`, 3x3 convolutions with zero padding 1 and stride 1, batch norm
 //! `(x - mean) / sqrt(var + 1e-5) * gamma + beta`, leaky ReLU `max(x, 0.1 x)`, the stride-1
 //! max-pool after `b5` padded at the bottom and right with minus infinity, nearest upsampling,
-//! and the fine head's concatenation with the upsampled channels first.
+//! and the fine heads' concatenations with the upsampled channels first.
 
 mod gemm;
 mod kernels;
@@ -27,8 +27,9 @@ use std::collections::BTreeSet;
 use std::sync::{Mutex, TryLockError};
 
 use crate::arch::{
-    BACKBONE_CHANNELS, BN_EPSILON, HEAD13_CONV, HEAD13_REDUCE, HEAD26_CONV, HEAD26_REDUCE,
-    INPUT_MULTIPLE, head_channels,
+    ANCHORS_PER_SCALE, BACKBONE_CHANNELS, BN_EPSILON, HEAD13_CONV, HEAD13_REDUCE, HEAD26_CONV,
+    HEAD26_REDUCE, HEAD52_CONV, HEAD52_REDUCE, INPUT_MULTIPLE, PAPER_SCALES, STRIDES,
+    head_channels, scales_for_anchors,
 };
 use crate::error::DetectError;
 use crate::letterbox::InputTensor;
@@ -68,13 +69,23 @@ impl FeatureMap {
     }
 }
 
-/// The raw outputs of the two heads (no sigmoid or exponential applied).
+/// The raw outputs of the heads (no sigmoid or exponential applied), one map per output
+/// scale in the order of [`STRIDES`]: the stride-32 output (`h13.out`, `input height / 32` x
+/// `input width / 32` cells), the stride-16 one (`h26.out`) and, in a network that has it,
+/// the stride-8 one (`h52.out`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct HeadOutputs {
-    /// The stride-32 output (`h13.out`): `input height / 32` x `input width / 32` cells.
-    pub coarse: FeatureMap,
-    /// The stride-16 output (`h26.out`): `input height / 16` x `input width / 16` cells.
-    pub fine: FeatureMap,
+    /// The maps, coarsest first.
+    pub maps: Vec<FeatureMap>,
+}
+
+/// The optional stride-8 head, folded.
+#[derive(Debug, Clone)]
+struct FinestHead {
+    reduce: PackedWeights,
+    dw: Depthwise,
+    pw: PackedWeights,
+    out: PackedWeights,
 }
 
 /// The network with its batch norms folded, ready to run.
@@ -88,6 +99,7 @@ pub struct Network {
     h26_dw: Depthwise,
     h26_pw: PackedWeights,
     h26_out: PackedWeights,
+    h52: Option<FinestHead>,
     /// Buffers for the intermediate maps, kept between calls of [`Network::forward`].
     workspace: Mutex<Workspace>,
 }
@@ -104,6 +116,7 @@ impl Clone for Network {
             h26_dw: self.h26_dw.clone(),
             h26_pw: self.h26_pw.clone(),
             h26_out: self.h26_out.clone(),
+            h52: self.h52.clone(),
             workspace: Mutex::default(),
         }
     }
@@ -129,6 +142,8 @@ struct Workspace {
     pw: Vec<f32>,
     /// The fine head's concatenation.
     cat: Vec<f32>,
+    /// The stride-8 head's concatenation.
+    cat52: Vec<f32>,
     /// The output of `h13.reduce`.
     reduced: Vec<f32>,
     /// Packed columns of the matrix products.
@@ -156,6 +171,10 @@ impl Network {
     /// may be; the error names the first tensor that is not right.
     pub fn from_weights(weights: &DetectorWeights) -> Result<Self, DetectError> {
         let layers = checked_layers(weights)?;
+        let scales = layers
+            .iter()
+            .filter(|l| l.spec.name.ends_with(".out"))
+            .count();
         let mut folded = layers.iter().map(fold);
         let mut next = || folded.next().expect("checked_layers follows layer_specs");
 
@@ -175,8 +194,23 @@ impl Network {
             h26_dw: next().into_depthwise(),
             h26_pw: next().into_matrix(),
             h26_out: next().into_matrix(),
+            h52: (scales > PAPER_SCALES).then(|| FinestHead {
+                reduce: next().into_matrix(),
+                dw: next().into_depthwise(),
+                pw: next().into_matrix(),
+                out: next().into_matrix(),
+            }),
             workspace: Mutex::default(),
         })
+    }
+
+    /// Output scales: 2 (the paper's heads) or 3 (with the stride-8 head).
+    pub fn scales(&self) -> usize {
+        if self.h52.is_some() {
+            STRIDES.len()
+        } else {
+            PAPER_SCALES
+        }
     }
 
     /// Classes the heads score (the weights' class list); head outputs have
@@ -214,7 +248,9 @@ impl Network {
         let mut x_len = input.values.len();
         // The fine head's concatenation: upsampled h26.reduce first, then b4.pw's output.
         let cat_head = self.h26_reduce.rows();
+        let cat52_head = self.h52.as_ref().map_or(0, |h52| h52.reduce.rows());
         let (mut h16, mut w16) = (0, 0);
+        let (mut h8, mut w8) = (0, 0);
 
         for (i, block) in self.blocks.iter().enumerate() {
             let n = h * w;
@@ -226,6 +262,17 @@ impl Network {
             let dw = slot(&mut ws.dw, src.len());
             depthwise3x3_leaky(src, h, w, &block.dw, dw);
             let c_out = block.pw.rows();
+            if i == 3 && self.h52.is_some() {
+                // b3.pw writes into the tail of the stride-8 head's concatenation; its pool
+                // follows on its own.
+                (h8, w8) = (h, w);
+                let pw = &mut slot(&mut ws.cat52, (cat52_head + c_out) * n)[cat52_head * n..];
+                gemm_bias_act(&block.pw, dw, n, Activation::Leaky, pw, &mut ws.packed);
+                x_len = pw.len() / 4;
+                max_pool_2x2_stride2(pw, h, w, slot(&mut ws.x, x_len));
+                (h, w) = (h / 2, w / 2);
+                continue;
+            }
             if i < 4 {
                 x_len = c_out * n / 4;
                 gemm_bias_leaky_pool2(&block.pw, dw, h, w, slot(&mut ws.x, x_len));
@@ -313,20 +360,47 @@ impl Network {
         gemm_bias_act(&self.h26_out, pw26, n16, linear, &mut fine, &mut ws.packed);
 
         let head = self.h13_out.rows();
-        HeadOutputs {
-            coarse: FeatureMap {
+        let mut maps = vec![
+            FeatureMap {
                 channels: head,
                 height: h,
                 width: w,
                 values: coarse,
             },
-            fine: FeatureMap {
+            FeatureMap {
                 channels: head,
                 height: h16,
                 width: w16,
                 values: fine,
             },
+        ];
+        if let Some(h52) = &self.h52 {
+            let n8 = h8 * w8;
+            let reduced52 = slot(&mut ws.reduced, cat52_head * n16);
+            gemm_bias_act(
+                &h52.reduce,
+                pw26,
+                n16,
+                Activation::Leaky,
+                reduced52,
+                &mut ws.packed,
+            );
+            let cat = &mut ws.cat52[..(cat52_head + self.blocks[3].pw.rows()) * n8];
+            upsample_nearest_2x(reduced52, h16, w16, &mut cat[..cat52_head * n8]);
+            let dw52 = slot(&mut ws.dw, cat.len());
+            depthwise3x3_leaky(cat, h8, w8, &h52.dw, dw52);
+            let pw52 = slot(&mut ws.x, h52.pw.rows() * n8);
+            gemm_bias_act(&h52.pw, dw52, n8, Activation::Leaky, pw52, &mut ws.packed);
+            let mut finest = vec![0.0; h52.out.rows() * n8];
+            gemm_bias_act(&h52.out, pw52, n8, linear, &mut finest, &mut ws.packed);
+            maps.push(FeatureMap {
+                channels: head,
+                height: h8,
+                width: w8,
+                values: finest,
+            });
         }
+        HeadOutputs { maps }
     }
 
     /// The same outputs computed plainly from the definitions, batch norm applied unfolded
@@ -375,8 +449,9 @@ struct LayerSpec {
     norm: bool,
 }
 
-/// The convolutions of [`crate::arch`]'s table, in forward order.
-fn layer_specs(num_classes: usize) -> Vec<LayerSpec> {
+/// The convolutions of [`crate::arch`]'s table for a network of `scales` output scales, in
+/// forward order.
+fn layer_specs(num_classes: usize, scales: usize) -> Vec<LayerSpec> {
     let conv = |name: String, out, in_per_group, kernel, groups, norm| LayerSpec {
         name,
         out,
@@ -410,6 +485,15 @@ fn layer_specs(num_classes: usize) -> Vec<LayerSpec> {
         conv("h26.pw".into(), HEAD26_CONV, cat, 1, 1, true),
         conv("h26.out".into(), head, HEAD26_CONV, 1, 1, false),
     ]);
+    if scales > PAPER_SCALES {
+        let cat = HEAD52_REDUCE + BACKBONE_CHANNELS[3];
+        specs.extend([
+            conv("h52.reduce".into(), HEAD52_REDUCE, HEAD26_CONV, 1, 1, true),
+            conv("h52.dw".into(), cat, 1, 3, cat, true),
+            conv("h52.pw".into(), HEAD52_CONV, cat, 1, 1, true),
+            conv("h52.out".into(), head, HEAD52_CONV, 1, 1, false),
+        ]);
+    }
     specs
 }
 
@@ -428,9 +512,17 @@ struct LayerTensors<'a> {
 /// an error names the first tensor that is missing, misshapen or unexpected.
 fn checked_layers(weights: &DetectorWeights) -> Result<Vec<LayerTensors<'_>>, DetectError> {
     let bad = |reason: String| DetectError::BadWeights { reason };
+    let Some(scales) = scales_for_anchors(weights.anchors_px.len()) else {
+        return Err(bad(format!(
+            "{} anchors, expected {} or {} ({ANCHORS_PER_SCALE} per output scale)",
+            weights.anchors_px.len(),
+            ANCHORS_PER_SCALE * PAPER_SCALES,
+            ANCHORS_PER_SCALE * STRIDES.len()
+        )));
+    };
     let mut expected = BTreeSet::new();
     let mut layers = Vec::new();
-    for spec in layer_specs(weights.classes.len()) {
+    for spec in layer_specs(weights.classes.len(), scales) {
         let name = &spec.name;
         let shape = [spec.out, spec.in_per_group, spec.kernel, spec.kernel];
         let mut fetch = |suffix: &str, shape: &[usize]| {
@@ -569,9 +661,14 @@ mod tests {
     /// Weights with He-uniform convolutions and batch norms near identity, so activations
     /// keep their scale through the network and the heads are not just their biases.
     fn random_weights(num_classes: usize, seed: u64) -> DetectorWeights {
+        random_weights_with(num_classes, seed, PAPER_SCALES)
+    }
+
+    /// [`random_weights`] of a network with `scales` output scales.
+    fn random_weights_with(num_classes: usize, seed: u64, scales: usize) -> DetectorWeights {
         let mut rng = SplitMix64::new(seed);
         let mut tensors = BTreeMap::new();
-        for spec in layer_specs(num_classes) {
+        for spec in layer_specs(num_classes, scales) {
             let fan_in = spec.in_per_group * spec.kernel * spec.kernel;
             let bound = (6.0 / fan_in as f32).sqrt();
             let shape = vec![spec.out, spec.in_per_group, spec.kernel, spec.kernel];
@@ -595,7 +692,7 @@ mod tests {
         }
         DetectorWeights {
             classes: (0..num_classes).map(|i| format!("type{i}")).collect(),
-            anchors_px: vec![[20.0, 20.0]; 6],
+            anchors_px: vec![[20.0, 20.0]; ANCHORS_PER_SCALE * scales],
             tensors,
             training: serde_json::Value::Null,
         }
@@ -630,24 +727,44 @@ mod tests {
 
     #[test]
     fn the_fused_pass_matches_the_reference() {
-        let weights = random_weights(CLASSES, 1);
-        let net = Network::from_weights(&weights).unwrap();
-        assert_eq!(net.num_classes(), CLASSES);
-        // 96 x 64 and the smallest input, whose deepest maps are a single pixel.
-        for (w, h) in [(96, 64), (32, 32)] {
-            let input = random_input(w, h, 2);
-            let fast = net.forward(&input);
-            let slow = Network::forward_reference(&weights, &input).unwrap();
-            assert_close(&fast.coarse, &slow.coarse, 1e-3, &format!("{w}x{h} coarse"));
-            assert_close(&fast.fine, &slow.fine, 1e-3, &format!("{w}x{h} fine"));
-            assert_eq!((fast.coarse.height, fast.coarse.width), (h / 32, w / 32));
+        for scales in [PAPER_SCALES, STRIDES.len()] {
+            let weights = random_weights_with(CLASSES, 1, scales);
+            let net = Network::from_weights(&weights).unwrap();
+            assert_eq!(net.num_classes(), CLASSES);
+            assert_eq!(net.scales(), scales);
+            // 96 x 64 and the smallest input, whose deepest maps are a single pixel.
+            for (w, h) in [(96, 64), (32, 32)] {
+                let input = random_input(w, h, 2);
+                let fast = net.forward(&input);
+                let slow = Network::forward_reference(&weights, &input).unwrap();
+                assert_eq!(fast.maps.len(), scales);
+                assert_eq!(slow.maps.len(), scales);
+                for (s, (a, b)) in fast.maps.iter().zip(&slow.maps).enumerate() {
+                    assert_close(a, b, 1e-3, &format!("{w}x{h} scale {s}"));
+                    assert_eq!((a.height, a.width), (h / STRIDES[s], w / STRIDES[s]));
+                }
+            }
         }
     }
 
     #[test]
+    fn the_stride_8_head_leaves_the_paper_s_heads_as_they_were() {
+        let with = random_weights_with(CLASSES, 7, STRIDES.len());
+        let mut without = with.clone();
+        without
+            .anchors_px
+            .truncate(ANCHORS_PER_SCALE * PAPER_SCALES);
+        without.tensors.retain(|name, _| !name.starts_with("h52."));
+        let input = random_input(96, 64, 3);
+        let a = Network::from_weights(&with).unwrap().forward(&input);
+        let b = Network::from_weights(&without).unwrap().forward(&input);
+        assert_eq!(a.maps[..PAPER_SCALES], b.maps[..]);
+    }
+
+    #[test]
     fn buffers_are_reused_and_calls_may_overlap() {
-        let net = Network::from_weights(&random_weights(CLASSES, 4)).unwrap();
         let (big, small) = (random_input(96, 64, 1), random_input(32, 64, 2));
+        let net = Network::from_weights(&random_weights_with(CLASSES, 4, STRIDES.len())).unwrap();
         let big_out = net.forward(&big);
         let small_out = net.forward(&small);
         // Buffers longer than the maps in them, then shorter ones grown.
@@ -663,13 +780,18 @@ mod tests {
 
     #[test]
     fn output_shapes_at_416_by_256() {
-        let net = Network::from_weights(&random_weights(CLASSES, 5)).unwrap();
+        let net = Network::from_weights(&random_weights_with(CLASSES, 5, 3)).unwrap();
         let out = net.forward(&random_input(416, 256, 6));
         let shape = |m: &FeatureMap| (m.channels, m.height, m.width);
-        assert_eq!(shape(&out.coarse), (33, 8, 13));
-        assert_eq!(shape(&out.fine), (33, 16, 26));
-        assert_eq!(out.coarse.values.len(), 33 * 8 * 13);
-        assert!(out.fine.values.iter().all(|v| v.is_finite()));
+        assert_eq!(shape(&out.maps[0]), (33, 8, 13));
+        assert_eq!(shape(&out.maps[1]), (33, 16, 26));
+        assert_eq!(shape(&out.maps[2]), (33, 32, 52));
+        assert_eq!(out.maps[0].values.len(), 33 * 8 * 13);
+        assert!(
+            out.maps
+                .iter()
+                .all(|m| m.values.iter().all(|v| v.is_finite()))
+        );
     }
 
     #[test]
@@ -720,21 +842,43 @@ mod tests {
         }
         expect_error(&not_finite, "h13.conv.weight");
 
-        let mut negative = good;
+        let mut negative = good.clone();
         if let Some(t) = negative.tensors.get_mut("b2.pw.bn.var") {
             t.values[0] = -1.0;
         }
         expect_error(&negative, "b2.pw.bn.var");
+
+        // Nine anchors ask for the stride-8 head, which these weights lack.
+        let mut more_anchors = good.clone();
+        more_anchors.anchors_px = vec![[20.0, 20.0]; 9];
+        expect_error(&more_anchors, "h52.reduce.weight");
+
+        // The stride-8 head's tensors with six anchors are not expected.
+        let mut stray = good;
+        let finest = random_weights_with(CLASSES, 9, 3);
+        stray.tensors.extend(
+            finest
+                .tensors
+                .into_iter()
+                .filter(|(name, _)| name.starts_with("h52.")),
+        );
+        expect_error(&stray, "unexpected tensor h52.");
+
+        let mut odd_anchors = random_weights(CLASSES, 9);
+        odd_anchors.anchors_px.pop();
+        expect_error(&odd_anchors, "5 anchors");
     }
 
     #[test]
     fn the_table_has_arch_s_normalised_layers() {
-        let normalised: Vec<String> = layer_specs(CLASSES)
-            .into_iter()
-            .filter(|s| s.norm)
-            .map(|s| s.name)
-            .collect();
-        assert_eq!(normalised, crate::arch::normalised_layers());
+        for scales in [PAPER_SCALES, STRIDES.len()] {
+            let normalised: Vec<String> = layer_specs(CLASSES, scales)
+                .into_iter()
+                .filter(|s| s.norm)
+                .map(|s| s.name)
+                .collect();
+            assert_eq!(normalised, crate::arch::normalised_layers(scales));
+        }
     }
 
     #[test]
@@ -763,7 +907,7 @@ mod tests {
             times.push(start.elapsed().as_secs_f64() * 1e3);
         }
         times.sort_by(f64::total_cmp);
-        let macs = crate::arch::macs(416, 256, CLASSES) as f64;
+        let macs = crate::arch::macs(416, 256, CLASSES, PAPER_SCALES) as f64;
         println!(
             "forward 416x256 on {} threads: median {:.2} ms, min {:.2} ms, max {:.2} ms ({:.1} GMAC/s at the median)",
             rayon::current_num_threads(),

@@ -30,9 +30,13 @@ pub(super) fn forward(
         values: input.values.clone(),
     };
     let mut route = None;
+    let mut route8 = None;
     for i in 0..BACKBONE_CHANNELS.len() {
         x = conv_layer(&x, layer(&format!("b{i}.dw")));
         x = conv_layer(&x, layer(&format!("b{i}.pw")));
+        if i == 3 {
+            route8 = Some(x.clone());
+        }
         if i == 4 {
             route = Some(x.clone());
         }
@@ -49,11 +53,19 @@ pub(super) fn forward(
 
     let up = upsample_nearest_2x(&conv_layer(&reduced, layer("h26.reduce")));
     let cat = concat(&up, &route);
-    let fine = conv_layer(
-        &conv_layer(&conv_layer(&cat, layer("h26.dw")), layer("h26.pw")),
-        layer("h26.out"),
-    );
-    Ok(HeadOutputs { coarse, fine })
+    let pw26 = conv_layer(&conv_layer(&cat, layer("h26.dw")), layer("h26.pw"));
+    let fine = conv_layer(&pw26, layer("h26.out"));
+    let mut maps = vec![coarse, fine];
+    if layers.iter().any(|l| l.spec.name == "h52.out") {
+        let route8 = route8.expect("the backbone has a fourth block");
+        let up = upsample_nearest_2x(&conv_layer(&pw26, layer("h52.reduce")));
+        let cat = concat(&up, &route8);
+        maps.push(conv_layer(
+            &conv_layer(&conv_layer(&cat, layer("h52.dw")), layer("h52.pw")),
+            layer("h52.out"),
+        ));
+    }
+    Ok(HeadOutputs { maps })
 }
 
 /// A convolution with its bias, then its batch norm and leaky ReLU if it has one.

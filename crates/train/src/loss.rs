@@ -226,16 +226,19 @@ fn contains(b: &BoxPx, x: f32, y: f32) -> bool {
 mod tests {
     use super::*;
 
+    /// Anchors of the paper's two scales, largest first.
+    const PAPER_ANCHORS: [[f32; 2]; 6] = [
+        [200.0, 200.0],
+        [120.0, 120.0],
+        [80.0, 80.0],
+        [40.0, 40.0],
+        [20.0, 20.0],
+        [10.0, 10.0],
+    ];
+
     #[test]
     fn a_gauge_is_assigned_to_its_best_anchor_and_cell() {
-        let anchors = [
-            [200.0, 200.0],
-            [120.0, 120.0],
-            [80.0, 80.0],
-            [40.0, 40.0],
-            [20.0, 20.0],
-            [10.0, 10.0],
-        ];
+        let anchors = PAPER_ANCHORS;
         let boxes = vec![vec![LabelledBox {
             bbox: BoxPx::from_center(100.0, 60.0, 42.0, 38.0),
             class: Some(1),
@@ -259,17 +262,8 @@ mod tests {
 
     #[test]
     fn a_small_gauge_is_also_the_stride_8_head_s_and_a_large_one_is_not() {
-        let anchors = [
-            [200.0, 200.0],
-            [120.0, 120.0],
-            [80.0, 80.0],
-            [40.0, 40.0],
-            [20.0, 20.0],
-            [10.0, 10.0],
-            [18.0, 18.0],
-            [12.0, 12.0],
-            [7.0, 7.0],
-        ];
+        let mut anchors = PAPER_ANCHORS.to_vec();
+        anchors.extend([[18.0, 18.0], [12.0, 12.0], [7.0, 7.0]]);
         let c = 1;
         let sides = [(4, 7), (8, 14), (16, 28)];
         let raws: Vec<Vec<f32>> = sides

@@ -426,6 +426,18 @@ mod tests {
         w
     }
 
+    /// A fixed `1 x 3 x side x side` input.
+    fn test_input(side: usize, device: &Device) -> Tensor<4> {
+        let values: Vec<f32> = (0..3 * side * side)
+            .map(|i| ((i * 7919) % 1000) as f32 / 1000.0)
+            .collect();
+        Tensor::<4>::from_data(TensorData::new(values, [1, 3, side, side]), device)
+    }
+
+    fn values_of_maps(maps: &[Tensor<4>]) -> Vec<Vec<f32>> {
+        maps.iter().map(|m| tensor_of(m).values).collect()
+    }
+
     #[test]
     fn a_type_head_step_moves_the_class_outputs_only() {
         use crate::data::LabelledBox;
@@ -440,13 +452,9 @@ mod tests {
             .unwrap()
             .with_only_outputs_trainable();
         let side = 64;
-        let values: Vec<f32> = (0..3 * side * side)
-            .map(|i| ((i * 7919) % 1000) as f32 / 1000.0)
-            .collect();
-        let input =
-            || Tensor::<4>::from_data(TensorData::new(values.clone(), [1, 3, side, side]), &device);
+        let input = || test_input(side, &device);
         let maps = net.forward(input());
-        let before: Vec<Vec<f32>> = maps.iter().map(|m| tensor_of(m).values).collect();
+        let before = values_of_maps(&maps);
         let boxes = vec![vec![LabelledBox {
             bbox: BoxPx::from_center(30.0, 34.0, 20.0, 20.0),
             class: Some(2),
@@ -464,11 +472,7 @@ mod tests {
         let grads = GradientsParams::from_grads(loss.backward(), &net);
         let mut optimizer = AdamConfig::new().init();
         let net = optimizer.step(1e-2, net, grads);
-        let after: Vec<Vec<f32>> = net
-            .forward(input())
-            .iter()
-            .map(|m| tensor_of(m).values)
-            .collect();
+        let after = values_of_maps(&net.forward(input()));
         let vpa = gaugebot_detect::arch::values_per_anchor(3);
         let mut class_moved = 0.0f32;
         for s in 0..2 {
@@ -512,13 +516,9 @@ mod tests {
             .with_only_finest_head_trainable();
         assert_eq!(net.scales(), 3);
         let side = 64;
-        let values: Vec<f32> = (0..3 * side * side)
-            .map(|i| ((i * 7919) % 1000) as f32 / 1000.0)
-            .collect();
-        let input =
-            || Tensor::<4>::from_data(TensorData::new(values.clone(), [1, 3, side, side]), &device);
+        let input = || test_input(side, &device);
         let maps = net.forward(input());
-        let before: Vec<Vec<f32>> = maps.iter().map(|m| tensor_of(m).values).collect();
+        let before = values_of_maps(&maps);
         let boxes = vec![vec![LabelledBox {
             bbox: BoxPx::from_center(30.0, 34.0, 12.0, 12.0),
             class: Some(0),
@@ -532,11 +532,7 @@ mod tests {
         let grads = GradientsParams::from_grads(loss.backward(), &net);
         let mut optimizer = AdamConfig::new().init();
         let net = optimizer.step(1e-2, net, grads);
-        let after: Vec<Vec<f32>> = net
-            .forward(input())
-            .iter()
-            .map(|m| tensor_of(m).values)
-            .collect();
+        let after = values_of_maps(&net.forward(input()));
         assert_eq!(after[..2], before[..2], "the paper's heads moved");
         let moved = before[2]
             .iter()

@@ -79,13 +79,56 @@ pub struct HeadOutputs {
     pub maps: Vec<FeatureMap>,
 }
 
-/// The optional stride-8 head, folded.
+/// A head on a finer grid than the map it starts from, folded: the stride-16 head on the
+/// stride-32 map and the optional stride-8 head on the stride-16 one. The coarser map is
+/// reduced, upsampled and joined (first) to a backbone block's output, then a
+/// depthwise-separable block and the output layer.
 #[derive(Debug, Clone)]
-struct FinestHead {
+struct UpsampledHead {
     reduce: PackedWeights,
     dw: Depthwise,
     pw: PackedWeights,
     out: PackedWeights,
+}
+
+/// The buffers one [`UpsampledHead::run`] writes.
+struct HeadBuffers<'a> {
+    reduced: &'a mut Vec<f32>,
+    dw: &'a mut Vec<f32>,
+    pw: &'a mut Vec<f32>,
+    packed: &'a mut Vec<[f32; NR]>,
+}
+
+impl UpsampledHead {
+    /// Runs the head on `coarse` (`h x w` cells) into a `2h x 2w` output. `cat` holds the
+    /// backbone block's output in its tail, after room for the upsampled channels; the
+    /// block's pointwise output is left in `buffers.pw` (the next head starts from it).
+    fn run(
+        &self,
+        coarse: &[f32],
+        (h, w): (usize, usize),
+        cat: &mut [f32],
+        buffers: HeadBuffers<'_>,
+    ) -> FeatureMap {
+        let (n, n_fine) = (h * w, 4 * h * w);
+        let reduced = slot(buffers.reduced, self.reduce.rows() * n);
+        let leaky = Activation::Leaky;
+        gemm_bias_act(&self.reduce, coarse, n, leaky, reduced, buffers.packed);
+        upsample_nearest_2x(reduced, h, w, &mut cat[..self.reduce.rows() * n_fine]);
+        let dw = slot(buffers.dw, cat.len());
+        depthwise3x3_leaky(cat, 2 * h, 2 * w, &self.dw, dw);
+        let pw = slot(buffers.pw, self.pw.rows() * n_fine);
+        gemm_bias_act(&self.pw, dw, n_fine, leaky, pw, buffers.packed);
+        let mut values = vec![0.0; self.out.rows() * n_fine];
+        let linear = Activation::Linear;
+        gemm_bias_act(&self.out, pw, n_fine, linear, &mut values, buffers.packed);
+        FeatureMap {
+            channels: self.out.rows(),
+            height: 2 * h,
+            width: 2 * w,
+            values,
+        }
+    }
 }
 
 /// The network with its batch norms folded, ready to run.
@@ -95,11 +138,8 @@ pub struct Network {
     h13_reduce: PackedWeights,
     h13_conv: PackedWeights,
     h13_out: PackedWeights,
-    h26_reduce: PackedWeights,
-    h26_dw: Depthwise,
-    h26_pw: PackedWeights,
-    h26_out: PackedWeights,
-    h52: Option<FinestHead>,
+    h26: UpsampledHead,
+    h52: Option<UpsampledHead>,
     /// Buffers for the intermediate maps, kept between calls of [`Network::forward`].
     workspace: Mutex<Workspace>,
 }
@@ -112,10 +152,7 @@ impl Clone for Network {
             h13_reduce: self.h13_reduce.clone(),
             h13_conv: self.h13_conv.clone(),
             h13_out: self.h13_out.clone(),
-            h26_reduce: self.h26_reduce.clone(),
-            h26_dw: self.h26_dw.clone(),
-            h26_pw: self.h26_pw.clone(),
-            h26_out: self.h26_out.clone(),
+            h26: self.h26.clone(),
             h52: self.h52.clone(),
             workspace: Mutex::default(),
         }
@@ -190,11 +227,13 @@ impl Network {
             h13_reduce: next().into_matrix(),
             h13_conv: next().into_matrix(),
             h13_out: next().into_matrix(),
-            h26_reduce: next().into_matrix(),
-            h26_dw: next().into_depthwise(),
-            h26_pw: next().into_matrix(),
-            h26_out: next().into_matrix(),
-            h52: (scales > PAPER_SCALES).then(|| FinestHead {
+            h26: UpsampledHead {
+                reduce: next().into_matrix(),
+                dw: next().into_depthwise(),
+                pw: next().into_matrix(),
+                out: next().into_matrix(),
+            },
+            h52: (scales > PAPER_SCALES).then(|| UpsampledHead {
                 reduce: next().into_matrix(),
                 dw: next().into_depthwise(),
                 pw: next().into_matrix(),
@@ -247,7 +286,7 @@ impl Network {
         // The live length of `ws.x`, the current map.
         let mut x_len = input.values.len();
         // The fine head's concatenation: upsampled h26.reduce first, then b4.pw's output.
-        let cat_head = self.h26_reduce.rows();
+        let cat_head = self.h26.reduce.rows();
         let cat52_head = self.h52.as_ref().map_or(0, |h52| h52.reduce.rows());
         let (mut h16, mut w16) = (0, 0);
         let (mut h8, mut w8) = (0, 0);
@@ -333,32 +372,19 @@ impl Network {
             &mut ws.packed,
         );
 
-        let n16 = h16 * w16;
-        let reduced26 = slot(&mut ws.x, cat_head * n32);
-        gemm_bias_act(
-            &self.h26_reduce,
+        let cat = &mut ws.cat[..(cat_head + self.blocks[4].pw.rows()) * h16 * w16];
+        let reduced = &ws.reduced[..self.h13_reduce.rows() * n32];
+        let fine = self.h26.run(
             reduced,
-            n32,
-            Activation::Leaky,
-            reduced26,
-            &mut ws.packed,
+            (h, w),
+            cat,
+            HeadBuffers {
+                reduced: &mut ws.x,
+                dw: &mut ws.dw,
+                pw: &mut ws.pw,
+                packed: &mut ws.packed,
+            },
         );
-        let cat = &mut ws.cat[..(cat_head + self.blocks[4].pw.rows()) * n16];
-        upsample_nearest_2x(reduced26, h, w, &mut cat[..cat_head * n16]);
-        let dw26 = slot(&mut ws.dw, cat.len());
-        depthwise3x3_leaky(cat, h16, w16, &self.h26_dw, dw26);
-        let pw26 = slot(&mut ws.pw, self.h26_pw.rows() * n16);
-        gemm_bias_act(
-            &self.h26_pw,
-            dw26,
-            n16,
-            Activation::Leaky,
-            pw26,
-            &mut ws.packed,
-        );
-        let mut fine = vec![0.0; self.h26_out.rows() * n16];
-        gemm_bias_act(&self.h26_out, pw26, n16, linear, &mut fine, &mut ws.packed);
-
         let head = self.h13_out.rows();
         let mut maps = vec![
             FeatureMap {
@@ -367,38 +393,22 @@ impl Network {
                 width: w,
                 values: coarse,
             },
-            FeatureMap {
-                channels: head,
-                height: h16,
-                width: w16,
-                values: fine,
-            },
+            fine,
         ];
         if let Some(h52) = &self.h52 {
-            let n8 = h8 * w8;
-            let reduced52 = slot(&mut ws.reduced, cat52_head * n16);
-            gemm_bias_act(
-                &h52.reduce,
+            let cat = &mut ws.cat52[..(cat52_head + self.blocks[3].pw.rows()) * h8 * w8];
+            let pw26 = &ws.pw[..self.h26.pw.rows() * h16 * w16];
+            maps.push(h52.run(
                 pw26,
-                n16,
-                Activation::Leaky,
-                reduced52,
-                &mut ws.packed,
-            );
-            let cat = &mut ws.cat52[..(cat52_head + self.blocks[3].pw.rows()) * n8];
-            upsample_nearest_2x(reduced52, h16, w16, &mut cat[..cat52_head * n8]);
-            let dw52 = slot(&mut ws.dw, cat.len());
-            depthwise3x3_leaky(cat, h8, w8, &h52.dw, dw52);
-            let pw52 = slot(&mut ws.x, h52.pw.rows() * n8);
-            gemm_bias_act(&h52.pw, dw52, n8, Activation::Leaky, pw52, &mut ws.packed);
-            let mut finest = vec![0.0; h52.out.rows() * n8];
-            gemm_bias_act(&h52.out, pw52, n8, linear, &mut finest, &mut ws.packed);
-            maps.push(FeatureMap {
-                channels: head,
-                height: h8,
-                width: w8,
-                values: finest,
-            });
+                (h16, w16),
+                cat,
+                HeadBuffers {
+                    reduced: &mut ws.reduced,
+                    dw: &mut ws.dw,
+                    pw: &mut ws.x,
+                    packed: &mut ws.packed,
+                },
+            ));
         }
         HeadOutputs { maps }
     }

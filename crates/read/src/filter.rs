@@ -1,5 +1,5 @@
-//! Small image filters for the reading stages: Gaussian blur, Sobel gradients and resizing
-//! by a scale factor.
+//! Small image filters for the reading stages: Gaussian blur, Sobel gradients, grey
+//! closing and resizing by a scale factor.
 //!
 //! Borders replicate the edge pixel. Coordinates are continuous pixel coordinates (pixel
 //! `(i, j)` covers `[i, i+1) x [j, j+1)`), so resizing by `s` maps the point `(x, y)` of the
@@ -386,12 +386,91 @@ pub fn crop(gray: &GrayF32, min: [f64; 2], max: [f64; 2]) -> Option<(GrayF32, [f
     Some((crop, [x0, y0]))
 }
 
+/// Grey closing by a square of side `2 * half_px + 1` (maximum, then minimum, each
+/// separable; the window is cut at the borders): dark details narrower than the square are
+/// filled with their surroundings, broader dark areas (shadows) stay.
+pub fn grey_closing(image: &GrayF32, half_px: usize) -> GrayF32 {
+    let dilated = window_extreme(
+        &window_extreme(image, half_px, true, f32::max),
+        half_px,
+        false,
+        f32::max,
+    );
+    window_extreme(
+        &window_extreme(&dilated, half_px, true, f32::min),
+        half_px,
+        false,
+        f32::min,
+    )
+}
+
+/// The extreme (`pick` of two) of each pixel's window of `2 * half + 1` pixels along rows
+/// (`along_rows`) or columns, the window cut at the borders.
+fn window_extreme(
+    image: &GrayF32,
+    half: usize,
+    along_rows: bool,
+    pick: fn(f32, f32) -> f32,
+) -> GrayF32 {
+    let (w, h) = (image.width() as usize, image.height() as usize);
+    let src = image.as_raw();
+    let (len, lines, step, line_step) = if along_rows {
+        (w, h, 1, w)
+    } else {
+        (h, w, w, 1)
+    };
+    let mut out = vec![0.0f32; w * h];
+    for line in 0..lines {
+        let base = line * line_step;
+        for i in 0..len {
+            let (a, b) = (i.saturating_sub(half), (i + half).min(len - 1));
+            out[base + i * step] = (a..=b)
+                .map(|k| src[base + k * step])
+                .reduce(pick)
+                .unwrap_or(0.0);
+        }
+    }
+    ImageBuffer::from_raw(w as u32, h as u32, out).expect("one sample per pixel")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     fn image_from(w: u32, h: u32, f: impl Fn(u32, u32) -> f32) -> GrayF32 {
         ImageBuffer::from_fn(w, h, |x, y| Luma([f(x, y)]))
+    }
+
+    #[test]
+    fn closing_fills_thin_dark_lines_and_keeps_broad_shadows() {
+        // A bright face with a 2 px dark line and a 12 px dark band.
+        let img = image_from(40, 20, |x, _| match x {
+            10..=11 => 0.1,
+            24..=35 => 0.3,
+            _ => 0.9,
+        });
+        let closed = grey_closing(&img, 2);
+        for y in 0..20 {
+            assert!((closed.get_pixel(10, y)[0] - 0.9).abs() < 1e-6);
+            assert!((closed.get_pixel(11, y)[0] - 0.9).abs() < 1e-6);
+            assert!((closed.get_pixel(30, y)[0] - 0.3).abs() < 1e-6);
+            assert!((closed.get_pixel(3, y)[0] - 0.9).abs() < 1e-6);
+        }
+        // Against a brute-force closing on noise: max over the square, then min over it.
+        let noise = image_from(23, 17, |x, y| ((x * 37 + y * 91) % 17) as f32 / 17.0);
+        let at = |im: &GrayF32, x: i64, y: i64, r: i64, f: fn(f32, f32) -> f32| {
+            let mut v: Option<f32> = None;
+            for j in (y - r).max(0)..=(y + r).min(im.height() as i64 - 1) {
+                for i in (x - r).max(0)..=(x + r).min(im.width() as i64 - 1) {
+                    let p = im.get_pixel(i as u32, j as u32)[0];
+                    v = Some(v.map_or(p, |v| f(v, p)));
+                }
+            }
+            v.unwrap()
+        };
+        let dilated = image_from(23, 17, |x, y| at(&noise, x as i64, y as i64, 2, f32::max));
+        let expected = image_from(23, 17, |x, y| at(&dilated, x as i64, y as i64, 2, f32::min));
+        assert_eq!(grey_closing(&noise, 2).as_raw(), expected.as_raw());
     }
 
     #[test]

@@ -110,6 +110,16 @@ pub struct Reader {
 /// 94.5 % of the other half do (84 % of all without it).
 const TIP_SCATTER_DEG: f64 = 2.0;
 
+/// Largest distance between the printed ring's centre and the rim circle's, as a share of
+/// the radius, for a reading from the rim to stay `ok` (real water-meter crops with a rim
+/// found: at most 0.038; 200 simulated views: readings beyond 0.15 off by 0.45-0.66 dial
+/// units on average, against 0.08-0.14 within).
+const MAX_RING_RIM_APART: f64 = 0.15;
+
+/// Half the side of the closing square that tells the print from shadows, as a share of
+/// the dial's radius.
+const THIN_PRINT_SHARE: f64 = 0.06;
+
 impl Reader {
     /// A reader for `spec`. Drawn and photo templates are prepared here.
     pub fn new(spec: GaugeSpec, options: ReadOptions) -> Result<Reader, ReadError> {
@@ -345,9 +355,21 @@ impl Reader {
                 }
                 let mut map = self.rectify_by_rim(&gray, &circle);
                 watch.lap(&mut t, "rim");
-                if let Some(ring) = self.ring_centre(image, &gray, &circle) {
+                if let Some(ring) = self.ring_centre(image, &gray, &circle, &map) {
                     map = map.with_pivot_at(ring.center_px);
                     ev.ring_center_px = Some(ring.center_px);
+                    // The printed ring is concentric with the dial's rim: far apart, one
+                    // of the two is something else (a housing's edge, a shadow's).
+                    let apart = (ring.center_px[0] - circle.center_px[0])
+                        .hypot(ring.center_px[1] - circle.center_px[1])
+                        / circle.radius_px;
+                    if ev.method == Some("rim-geometry") && apart > MAX_RING_RIM_APART {
+                        reasons.push(format!(
+                            "the printed ring's centre is {:.0} % of the radius from the rim's: \
+                             the circle found may not be the dial's rim",
+                            apart * 100.0
+                        ));
+                    }
                 }
                 watch.lap(&mut t, "ring");
                 map
@@ -515,8 +537,10 @@ impl Reader {
         image: &RgbImage,
         gray: &crate::gray::GrayF32,
         circle: &crate::dial::Circle,
+        map: &FaceToImage,
     ) -> Option<crate::ring::RingCentre> {
-        let dark = crate::ring::print_darkness(gray);
+        let half = ((circle.radius_px * THIN_PRINT_SHARE).round() as usize).max(1);
+        let dark = crate::ring::thin_print_darkness(gray, half);
         let weight = match self.pointer_contrast {
             PointerContrast::Chroma { direction } => Some(crate::gray::GrayF32::from_fn(
                 image.width(),
@@ -530,7 +554,10 @@ impl Reader {
             _ => None,
         };
         let short = image.width().min(image.height()) as f64;
-        let search = crate::ring::RingSearch::for_dial(circle.radius_px, short * 0.15);
+        // The rings are ellipses of the rim's shape when the dial is seen at an angle.
+        let m = map.image_from_face_mm.0;
+        let search = crate::ring::RingSearch::for_dial(circle.radius_px, short * 0.15)
+            .with_ellipse([[m[(0, 0)], m[(0, 1)]], [m[(1, 0)], m[(1, 1)]]]);
         crate::ring::print_ring_centre(&dark, weight.as_ref(), circle.center_px, &search)
     }
 

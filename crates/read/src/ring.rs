@@ -31,6 +31,11 @@ pub struct RingSearch {
     pub angles: usize,
     /// Candidate centres per side of the coarse grid.
     pub grid: usize,
+    /// The dial's ring as seen: image offset = `radius * shape * (unit direction)`, a
+    /// symmetric map whose larger stretch is 1 (so radii are along the ellipse's major
+    /// axis). The identity for a dial seen face on; a dial seen at an angle has its rings
+    /// as ellipses, and a circular profile about any point smears them.
+    pub shape: [[f64; 2]; 2],
 }
 
 impl RingSearch {
@@ -44,6 +49,24 @@ impl RingSearch {
             radii: ((radius_px * 0.8).round() as usize).clamp(16, 96),
             angles: 72,
             grid: 13,
+            shape: [[1.0, 0.0], [0.0, 1.0]],
+        }
+    }
+
+    /// The same search with the rings seen as ellipses of the linear map `m` (image offset
+    /// per unit of face, e.g. from the rim's ellipse); `m` is scaled so that its larger
+    /// stretch is 1, and a map that is not symmetric positive definite leaves the circle.
+    pub fn with_ellipse(self, m: [[f64; 2]; 2]) -> RingSearch {
+        let [[p, q0], [q1, r]] = m;
+        let q = (q0 + q1) / 2.0;
+        let largest = (p + r) / 2.0 + (((p - r) / 2.0).powi(2) + q * q).sqrt();
+        let positive = p > 0.0 && r > 0.0 && p * r - q * q > 0.0;
+        if !(positive && largest.is_finite()) {
+            return self;
+        }
+        RingSearch {
+            shape: [[p / largest, q / largest], [q / largest, r / largest]],
+            ..self
         }
     }
 }
@@ -70,6 +93,18 @@ pub fn print_darkness(gray: &GrayF32) -> GrayF32 {
     let (_, face, _) = values.select_nth_unstable_by(at, f32::total_cmp);
     let face = face.max(0.05);
     GrayF32::from_fn(gray.width(), gray.height(), |x, y| {
+        image::Luma([(1.0 - gray.get_pixel(x, y)[0] / face).clamp(0.0, 1.0)])
+    })
+}
+
+/// Darkness of thin print relative to its surroundings: `1 - grey / closing`, the closing
+/// (see [`crate::filter::grey_closing`]) by a square of side `2 * half_px + 1`, clamped to
+/// `[0, 1]`. Ticks and numeral strokes narrower than the square count; a shadow broader
+/// than it, whose edge would otherwise be a sharp ring about the wrong centre, does not.
+pub fn thin_print_darkness(gray: &GrayF32, half_px: usize) -> GrayF32 {
+    let closed = crate::filter::grey_closing(gray, half_px);
+    GrayF32::from_fn(gray.width(), gray.height(), |x, y| {
+        let face = closed.get_pixel(x, y)[0].max(0.05);
         image::Luma([(1.0 - gray.get_pixel(x, y)[0] / face).clamp(0.0, 1.0)])
     })
 }
@@ -133,18 +168,30 @@ pub fn profile_sharpness(
         return 0.0;
     }
     let image = Weighted::new(dark, weight);
-    sharpness(&image, &Directions::new(search.angles), center, search, 1)
+    sharpness(
+        &image,
+        &Directions::new(search.angles, search.shape),
+        center,
+        search,
+        1,
+    )
 }
 
-/// Unit vectors of the sampled angles.
+/// Image offsets of the sampled angles at unit radius: `(dx, dy)`, through the ring's shape.
 struct Directions(Vec<(f64, f64)>);
 
 impl Directions {
-    fn new(angles: usize) -> Directions {
+    fn new(angles: usize, shape: [[f64; 2]; 2]) -> Directions {
         let angles = angles.max(4);
         Directions(
             (0..angles)
-                .map(|a| (std::f64::consts::TAU * a as f64 / angles as f64).sin_cos())
+                .map(|a| {
+                    let (s, c) = (std::f64::consts::TAU * a as f64 / angles as f64).sin_cos();
+                    (
+                        shape[0][0] * s - shape[0][1] * c,
+                        shape[1][0] * s - shape[1][1] * c,
+                    )
+                })
                 .collect(),
         )
     }
@@ -168,8 +215,8 @@ fn sharpness(
         let r = search.min_radius_px
             + (search.max_radius_px - search.min_radius_px) * k as f64 / (radii - 1) as f64;
         let (mut sum, mut weights) = (0.0f32, 0.0f32);
-        for &(s, c) in directions.0.iter().step_by(thin) {
-            if let Some([dw, w]) = image.at(center[0] + r * s, center[1] - r * c) {
+        for &(dx, dy) in directions.0.iter().step_by(thin) {
+            if let Some([dw, w]) = image.at(center[0] + r * dx, center[1] + r * dy) {
                 sum += dw;
                 weights += w;
             }
@@ -207,7 +254,7 @@ pub fn print_ring_centre(
         return None;
     }
     let image = Weighted::new(dark, weight);
-    let directions = Directions::new(search.angles);
+    let directions = Directions::new(search.angles, search.shape);
     let score = |c: [f64; 2]| sharpness(&image, &directions, c, search, 1);
     let grid = search.grid.max(1);
     let step = if grid > 1 {
@@ -294,8 +341,16 @@ mod tests {
     /// radial pointer, and nothing else; the image is larger on one side so that the crop's
     /// centre is not the dial's.
     fn dial(center: [f64; 2], w: u32, h: u32) -> GrayF32 {
+        dial_seen(center, w, h, [[1.0, 0.0], [0.0, 1.0]])
+    }
+
+    /// [`dial`] seen through `shape` (image offset = shape * face offset).
+    fn dial_seen(center: [f64; 2], w: u32, h: u32, shape: [[f64; 2]; 2]) -> GrayF32 {
+        let [[a, b], [c, d]] = shape;
+        let det = a * d - b * c;
         GrayF32::from_fn(w, h, |x, y| {
-            let (dx, dy) = (x as f64 + 0.5 - center[0], y as f64 + 0.5 - center[1]);
+            let (ix, iy) = (x as f64 + 0.5 - center[0], y as f64 + 0.5 - center[1]);
+            let (dx, dy) = ((d * ix - b * iy) / det, (-c * ix + a * iy) / det);
             let r = dx.hypot(dy);
             let a = dx.atan2(-dy).to_degrees().rem_euclid(360.0);
             let tick = (r - 40.0).abs() < 3.0 && (a % 9.0) < 3.0;
@@ -321,6 +376,53 @@ mod tests {
         let err = (found.center_px[0] - truth[0]).hypot(found.center_px[1] - truth[1]);
         assert!(err < 0.5, "centre {:?} is {err:.2} px off", found.center_px);
         assert!(found.score > found.guess_score * 2.0);
+    }
+
+    #[test]
+    fn a_dial_seen_at_an_angle_is_found_through_its_ellipse() {
+        // Rings squeezed to 0.75 across an axis at 30 degrees, as a dial seen 41 degrees off.
+        let (s, c) = 30f64.to_radians().sin_cos();
+        let q = 0.75;
+        let shape = [
+            [c * c + q * s * s, (1.0 - q) * s * c],
+            [(1.0 - q) * s * c, s * s + q * c * c],
+        ];
+        let truth = [55.2, 50.7];
+        let image = dial_seen(truth, 110, 104, shape);
+        let dark = print_darkness(&image);
+        let search =
+            RingSearch::for_dial(42.0, 12.0).with_ellipse(shape.map(|r| r.map(|v| v * 3.0)));
+        assert!(
+            (search.shape[0][0] - shape[0][0]).abs() < 1e-12,
+            "scaled to a stretch of 1"
+        );
+        let found = print_ring_centre(&dark, None, [61.0, 45.0], &search).expect("a search");
+        let err = (found.center_px[0] - truth[0]).hypot(found.center_px[1] - truth[1]);
+        assert!(err < 0.5, "centre {:?} is {err:.2} px off", found.center_px);
+        // A map that is not a stretch (a reflection) leaves the search circular.
+        let flipped = RingSearch::for_dial(42.0, 12.0).with_ellipse([[1.0, 0.0], [0.0, -1.0]]);
+        assert_eq!(flipped.shape, [[1.0, 0.0], [0.0, 1.0]]);
+    }
+
+    #[test]
+    fn a_broad_shadow_across_the_dial_does_not_move_the_centre() {
+        // A disc's shadow, broader than any print, with its sharp edge about another centre.
+        let truth = [52.3, 47.6];
+        let lit = dial(truth, 100, 96);
+        let shadow_centre = [truth[0] + 9.0, truth[1] + 7.0];
+        let image = GrayF32::from_fn(100, 96, |x, y| {
+            let (dx, dy) = (
+                x as f64 + 0.5 - shadow_centre[0],
+                y as f64 + 0.5 - shadow_centre[1],
+            );
+            let k = if dx.hypot(dy) < 36.0 { 0.5 } else { 1.0 };
+            image::Luma([lit.get_pixel(x, y)[0] * k])
+        });
+        let dark = thin_print_darkness(&image, 3);
+        let found = print_ring_centre(&dark, None, [56.0, 44.0], &RingSearch::for_dial(42.0, 14.0))
+            .expect("a search");
+        let err = (found.center_px[0] - truth[0]).hypot(found.center_px[1] - truth[1]);
+        assert!(err < 0.7, "centre {:?} is {err:.2} px off", found.center_px);
     }
 
     #[test]

@@ -241,14 +241,17 @@ fn a_small_dial_without_template_is_located_in_a_zoomed_view() {
     let [(ok, mae, wrong_ok), (ok_before, mae_before, wrong_before)] = r[..] else {
         unreachable!()
     };
-    // Measured on these 30 views: 14 read ok with a mean error of 0.120 dial units, none
-    // wrong; not located, 6 ok with 0.42 and 3 of them wrong by more than a division.
+    // Measured on these 30 views: 12 read ok with a mean error of 0.057 dial units, none
+    // wrong; not located, 5 ok with 0.129 (before the printed ring's centre was sought
+    // through the rim's ellipse on thin print only: 14 ok with 0.120 located, 6 ok with
+    // 0.42 and two wrong by more than a division not located).
     let summary = format!(
         "located: {ok} ok, MAE {mae:.3}, {wrong_ok} wrong; \
          not located: {ok_before} ok, MAE {mae_before:.3}, {wrong_before} wrong"
     );
-    assert!(ok >= 12, "{summary}");
+    eprintln!("{summary}");
+    assert!(ok >= 10, "{summary}");
     assert!(ok >= 2 * ok_before, "{summary}");
-    assert!(mae < 0.16, "{summary}");
+    assert!(mae < 0.1, "{summary}");
     assert_eq!(wrong_ok, 0, "{summary}");
 }

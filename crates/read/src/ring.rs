@@ -9,6 +9,11 @@
 //! crops, whose dials are not centred and often have no closed circle, the centre lands
 //! within a pixel or two of the printed ring's).
 //!
+//! The print is told from shadows by its width ([`thin_print_darkness`]): a hub's or a bezel's
+//! shadow has a sharp curved edge that would otherwise be a ring about the wrong centre. A
+//! dial seen at an angle has elliptical rings, sampled through the rim's shape
+//! ([`RingSearch::with_ellipse`]).
+//!
 //! A pointer that crosses the rings is radial: about the true centre it darkens every
 //! radius alike and leaves the variance nearly unchanged; a coloured pointer can also be
 //! masked out by a weight image.
@@ -80,21 +85,6 @@ pub struct RingCentre {
     pub score: f64,
     /// The same about the guess, for comparison.
     pub guess_score: f64,
-}
-
-/// Darkness of the print relative to the face: `1 - grey / face`, where the face's
-/// brightness is the 90th percentile of the image, clamped to `[0, 1]`.
-pub fn print_darkness(gray: &GrayF32) -> GrayF32 {
-    let mut values: Vec<f32> = gray.pixels().map(|p| p[0]).collect();
-    if values.is_empty() {
-        return gray.clone();
-    }
-    let at = ((values.len() - 1) as f64 * 0.9) as usize;
-    let (_, face, _) = values.select_nth_unstable_by(at, f32::total_cmp);
-    let face = face.max(0.05);
-    GrayF32::from_fn(gray.width(), gray.height(), |x, y| {
-        image::Luma([(1.0 - gray.get_pixel(x, y)[0] / face).clamp(0.0, 1.0)])
-    })
 }
 
 /// Darkness of thin print relative to its surroundings: `1 - grey / closing`, the closing
@@ -369,7 +359,7 @@ mod tests {
     fn finds_an_off_centre_ring_to_a_fraction_of_a_pixel() {
         let truth = [52.3, 47.6];
         let image = dial(truth, 100, 96);
-        let dark = print_darkness(&image);
+        let dark = thin_print_darkness(&image, 3);
         let guess = [50.0 + 8.0, 48.0 - 6.0];
         let found = print_ring_centre(&dark, None, guess, &RingSearch::for_dial(42.0, 14.0))
             .expect("a search");
@@ -389,7 +379,7 @@ mod tests {
         ];
         let truth = [55.2, 50.7];
         let image = dial_seen(truth, 110, 104, shape);
-        let dark = print_darkness(&image);
+        let dark = thin_print_darkness(&image, 3);
         let search =
             RingSearch::for_dial(42.0, 12.0).with_ellipse(shape.map(|r| r.map(|v| v * 3.0)));
         assert!(
@@ -430,7 +420,7 @@ mod tests {
         // The dial's centre sits near the bottom-right; half the tick ring is off the image.
         let truth = [70.5, 62.0];
         let image = dial(truth, 96, 90);
-        let dark = print_darkness(&image);
+        let dark = thin_print_darkness(&image, 3);
         let found = print_ring_centre(&dark, None, [48.0, 45.0], &RingSearch::for_dial(42.0, 26.0))
             .expect("a search");
         let err = (found.center_px[0] - truth[0]).hypot(found.center_px[1] - truth[1]);
@@ -440,7 +430,7 @@ mod tests {
     #[test]
     fn a_masked_pointer_is_ignored_and_a_blank_image_gives_no_preference() {
         let image = GrayF32::from_pixel(60, 60, image::Luma([0.8]));
-        let dark = print_darkness(&image);
+        let dark = thin_print_darkness(&image, 3);
         let found = print_ring_centre(&dark, None, [30.0, 30.0], &RingSearch::for_dial(25.0, 5.0))
             .expect("a search");
         assert_eq!(found.center_px, [30.0, 30.0], "no sharper profile anywhere");
@@ -453,7 +443,7 @@ mod tests {
         let zero = GrayF32::from_pixel(60, 60, image::Luma([0.0]));
         let masked = dial([30.0, 30.0], 60, 60);
         let s = profile_sharpness(
-            &print_darkness(&masked),
+            &thin_print_darkness(&masked, 3),
             Some(&zero),
             [30.0, 30.0],
             &RingSearch::for_dial(25.0, 5.0),

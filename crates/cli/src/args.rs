@@ -57,6 +57,10 @@ pub struct DetectArgs {
     /// Smaller images are enlarged to this longer side only, pixels.
     #[arg(long, value_name = "PX", default_value_t = 416)]
     pub min_input: usize,
+    /// Drop a box with more than this share of its area inside a better one (a gauge's hub
+    /// or print scored as a gauge); 1 keeps them all.
+    #[arg(long, value_name = "SHARE", default_value_t = 0.6)]
+    pub max_inside: f32,
 }
 
 /// `gaugebot train-detector`.
@@ -180,6 +184,10 @@ pub struct BenchDetectArgs {
     /// Smaller images are enlarged to this longer side only, pixels.
     #[arg(long, value_name = "PX", default_value_t = 416)]
     pub min_input: usize,
+    /// Drop a box with more than this share of its area inside a better one (a gauge's hub
+    /// or print scored as a gauge); 1 keeps them all.
+    #[arg(long, value_name = "SHARE", default_value_t = 0.6)]
+    pub max_inside: f32,
     /// Write the ROC curve here.
     #[arg(long, value_name = "PNG", default_value = "docs/detect-roc.png")]
     pub roc_png: PathBuf,

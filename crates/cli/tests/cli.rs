@@ -554,4 +554,8 @@ fn detect_finds_the_gauge_and_goes_on_past_bad_files() {
     let o = gaugebot(&["detect", s(&good), "--input", "20"]);
     assert_clean_failure(&o);
     assert!(String::from_utf8_lossy(&o.stderr).contains("--input"));
+    // And a nesting share that is not one.
+    let o = gaugebot(&["detect", s(&good), "--max-inside", "2"]);
+    assert_clean_failure(&o);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--max-inside"));
 }

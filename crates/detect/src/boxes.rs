@@ -85,10 +85,48 @@ pub fn non_maximum_suppression(boxes: &[BoxPx], scores: &[f32], max_iou: f32) ->
     kept
 }
 
+/// Of `kept` (indices into `boxes`, best first, as from [`non_maximum_suppression`]), those
+/// not nested in a better one: a box is dropped when more than `max_inside` of its own
+/// area lies inside a better kept box. Gauges do not sit inside one another; a part of a
+/// gauge (its hub, a screw, a sub-dial's print) scored as one does.
+pub fn drop_nested(kept: &[usize], boxes: &[BoxPx], max_inside: f32) -> Vec<usize> {
+    let mut out: Vec<usize> = Vec::with_capacity(kept.len());
+    for &i in kept {
+        let b = &boxes[i];
+        let nested = out.iter().any(|&k| {
+            let a = &boxes[k];
+            let iw = ((a.x + a.w).min(b.x + b.w) - a.x.max(b.x)).max(0.0);
+            let ih = ((a.y + a.h).min(b.y + b.h) - a.y.max(b.y)).max(0.0);
+            b.area() > 0.0 && iw * ih > max_inside * b.area()
+        });
+        if !nested {
+            out.push(i);
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    #[test]
+    fn nested_boxes_are_dropped_and_neighbours_kept() {
+        let boxes = [
+            BoxPx::from_xywh([0.0, 0.0, 100.0, 100.0]),
+            // Inside the first: a hub.
+            BoxPx::from_xywh([40.0, 40.0, 10.0, 10.0]),
+            // Half outside: a neighbour overlapping the first's edge.
+            BoxPx::from_xywh([90.0, 10.0, 20.0, 20.0]),
+            // Larger than the first and around it: not nested in it.
+            BoxPx::from_xywh([-10.0, -10.0, 130.0, 130.0]),
+        ];
+        assert_eq!(drop_nested(&[0, 1, 2, 3], &boxes, 0.8), vec![0, 2, 3]);
+        // Only a better (earlier) box can make one nested.
+        assert_eq!(drop_nested(&[1, 0], &boxes, 0.8), vec![1, 0]);
+        assert_eq!(drop_nested(&[0, 1, 2, 3], &boxes, 1.0), vec![0, 1, 2, 3]);
+    }
 
     #[test]
     fn iou_of_known_boxes() {

@@ -5,7 +5,7 @@ use std::path::Path;
 use image::RgbImage;
 
 use crate::arch::{ANCHORS_PER_SCALE, STRIDES};
-use crate::boxes::{BoxPx, non_maximum_suppression};
+use crate::boxes::{BoxPx, drop_nested, non_maximum_suppression};
 use crate::decode::{Candidate, decode_map};
 use crate::error::DetectError;
 use crate::letterbox::Letterbox;
@@ -37,6 +37,13 @@ pub struct DetectOptions {
     pub min_input_long_side_px: usize,
     /// At most this many detections per frame.
     pub max_detections: usize,
+    /// A box with more than this share of its area inside a better one is dropped (see
+    /// [`drop_nested`]); 1 keeps them all. 0.6: on the real water-meter close-ups the
+    /// committed weights' false boxes (hubs, screws, print) fall from 0.15 to 0.024 per crop,
+    /// and on 400 simulated wide frames every TPR stays as it was while the false positives
+    /// fall from 0.048 to 0.043 per frame (`gaugebot bench detect`; 0.8 left 0.066 per
+    /// close-up).
+    pub max_inside: f32,
 }
 
 impl Default for DetectOptions {
@@ -47,6 +54,7 @@ impl Default for DetectOptions {
             input_long_side_px: 512,
             min_input_long_side_px: 416,
             max_detections: 32,
+            max_inside: 0.6,
         }
     }
 }
@@ -153,7 +161,8 @@ impl Detector {
         let boxes: Vec<BoxPx> = candidates.iter().map(|c| c.bbox).collect();
         let scores: Vec<f32> = candidates.iter().map(|c| c.score).collect();
         let (fw, fh) = (frame.width() as f32, frame.height() as f32);
-        non_maximum_suppression(&boxes, &scores, self.options.nms_iou)
+        let kept = non_maximum_suppression(&boxes, &scores, self.options.nms_iou);
+        drop_nested(&kept, &boxes, self.options.max_inside)
             .into_iter()
             .take(self.options.max_detections)
             .filter_map(|i| {

@@ -94,11 +94,13 @@ struct TestFrame {
 /// Runs the benchmark and prints its tables.
 pub fn run(args: &BenchDetectArgs) -> anyhow::Result<()> {
     super::detect::check_input_sides(args.input, args.min_input)?;
+    super::detect::check_max_inside(args.max_inside)?;
     let detector = super::detect::load_detector(
         args.weights.as_deref(),
         DetectOptions {
             input_long_side_px: args.input,
             min_input_long_side_px: args.min_input,
+            max_inside: args.max_inside,
             ..DetectOptions::default()
         },
     )?;

@@ -58,12 +58,14 @@ pub fn run(args: &DetectArgs) -> anyhow::Result<()> {
         anyhow::bail!("--threshold must be within 0..1");
     }
     check_input_sides(args.input, args.min_input)?;
+    check_max_inside(args.max_inside)?;
     let detector = load_detector(
         args.weights.as_deref(),
         DetectOptions {
             threshold: args.threshold,
             input_long_side_px: args.input,
             min_input_long_side_px: args.min_input,
+            max_inside: args.max_inside,
             ..DetectOptions::default()
         },
     )?;
@@ -173,6 +175,14 @@ pub fn draw_box(out: &mut image::RgbImage, b: &BoxPx, colour: image::Rgb<u8>) {
             }
         }
     }
+}
+
+/// `--max-inside` must be a share.
+pub fn check_max_inside(share: f32) -> anyhow::Result<()> {
+    if !(0.0..=1.0).contains(&share) {
+        anyhow::bail!("--max-inside must be within 0..1");
+    }
+    Ok(())
 }
 
 /// `--input` and `--min-input` as the detector accepts them.

@@ -390,27 +390,33 @@ pub fn crop(gray: &GrayF32, min: [f64; 2], max: [f64; 2]) -> Option<(GrayF32, [f
 /// separable; the window is cut at the borders): dark details narrower than the square are
 /// filled with their surroundings, broader dark areas (shadows) stay.
 pub fn grey_closing(image: &GrayF32, half_px: usize) -> GrayF32 {
+    let max = |a: f32, b: f32| a.max(b);
+    let min = |a: f32, b: f32| a.min(b);
     let dilated = window_extreme(
-        &window_extreme(image, half_px, true, f32::max),
+        &window_extreme(image, half_px, true, max, f32::NEG_INFINITY),
         half_px,
         false,
-        f32::max,
+        max,
+        f32::NEG_INFINITY,
     );
     window_extreme(
-        &window_extreme(&dilated, half_px, true, f32::min),
+        &window_extreme(&dilated, half_px, true, min, f32::INFINITY),
         half_px,
         false,
-        f32::min,
+        min,
+        f32::INFINITY,
     )
 }
 
-/// The extreme (`pick` of two) of each pixel's window of `2 * half + 1` pixels along rows
-/// (`along_rows`) or columns, the window cut at the borders.
+/// The extreme (`pick` of two, whose identity is `identity`) of each pixel's window of
+/// `2 * half + 1` pixels along rows (`along_rows`) or columns, the window cut at the
+/// borders. Van Herk and Gil-Werman's method: three picks per pixel whatever the window.
 fn window_extreme(
     image: &GrayF32,
     half: usize,
     along_rows: bool,
-    pick: fn(f32, f32) -> f32,
+    pick: impl Fn(f32, f32) -> f32,
+    identity: f32,
 ) -> GrayF32 {
     let (w, h) = (image.width() as usize, image.height() as usize);
     let src = image.as_raw();
@@ -419,15 +425,39 @@ fn window_extreme(
     } else {
         (h, w, w, 1)
     };
+    let k = 2 * half + 1;
+    // The line padded by `half` identities on either side, to whole blocks of `k`.
+    let padded_len = (len + 2 * half).div_ceil(k) * k;
+    let mut line_buf = vec![identity; padded_len];
+    let mut forward = vec![identity; padded_len];
+    let mut backward = vec![identity; padded_len];
     let mut out = vec![0.0f32; w * h];
     for line in 0..lines {
         let base = line * line_step;
+        line_buf.fill(identity);
         for i in 0..len {
-            let (a, b) = (i.saturating_sub(half), (i + half).min(len - 1));
-            out[base + i * step] = (a..=b)
-                .map(|k| src[base + k * step])
-                .reduce(pick)
-                .unwrap_or(0.0);
+            line_buf[half + i] = src[base + i * step];
+        }
+        for (block, (f, b)) in line_buf.chunks_exact(k).zip(
+            forward
+                .chunks_exact_mut(k)
+                .zip(backward.chunks_exact_mut(k)),
+        ) {
+            let mut acc = identity;
+            for (v, f) in block.iter().zip(f.iter_mut()) {
+                acc = pick(acc, *v);
+                *f = acc;
+            }
+            acc = identity;
+            for (v, b) in block.iter().zip(b.iter_mut()).rev() {
+                acc = pick(acc, *v);
+                *b = acc;
+            }
+        }
+        // Output i's window is padded [i, i + k - 1]: the backward run from its start
+        // and the forward run to its end.
+        for i in 0..len {
+            out[base + i * step] = pick(backward[i], forward[i + k - 1]);
         }
     }
     ImageBuffer::from_raw(w as u32, h as u32, out).expect("one sample per pixel")
@@ -468,9 +498,16 @@ mod tests {
             }
             v.unwrap()
         };
-        let dilated = image_from(23, 17, |x, y| at(&noise, x as i64, y as i64, 2, f32::max));
-        let expected = image_from(23, 17, |x, y| at(&dilated, x as i64, y as i64, 2, f32::min));
-        assert_eq!(grey_closing(&noise, 2).as_raw(), expected.as_raw());
+        // Windows within a line, across blocks, and longer than a line.
+        for r in [0i64, 1, 2, 5, 12, 30] {
+            let dilated = image_from(23, 17, |x, y| at(&noise, x as i64, y as i64, r, f32::max));
+            let expected = image_from(23, 17, |x, y| at(&dilated, x as i64, y as i64, r, f32::min));
+            assert_eq!(
+                grey_closing(&noise, r as usize).as_raw(),
+                expected.as_raw(),
+                "half {r}"
+            );
+        }
     }
 
     #[test]

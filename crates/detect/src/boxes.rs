@@ -61,11 +61,16 @@ impl BoxPx {
     }
 }
 
-/// Intersection over union, 0 when either box is empty.
-pub fn iou(a: &BoxPx, b: &BoxPx) -> f32 {
+/// Area of the intersection of two boxes.
+pub fn intersection(a: &BoxPx, b: &BoxPx) -> f32 {
     let iw = ((a.x + a.w).min(b.x + b.w) - a.x.max(b.x)).max(0.0);
     let ih = ((a.y + a.h).min(b.y + b.h) - a.y.max(b.y)).max(0.0);
-    let inter = iw * ih;
+    iw * ih
+}
+
+/// Intersection over union, 0 when either box is empty.
+pub fn iou(a: &BoxPx, b: &BoxPx) -> f32 {
+    let inter = intersection(a, b);
     let union = a.area() + b.area() - inter;
     if union <= 0.0 { 0.0 } else { inter / union }
 }
@@ -93,12 +98,9 @@ pub fn drop_nested(kept: &[usize], boxes: &[BoxPx], max_inside: f32) -> Vec<usiz
     let mut out: Vec<usize> = Vec::with_capacity(kept.len());
     for &i in kept {
         let b = &boxes[i];
-        let nested = out.iter().any(|&k| {
-            let a = &boxes[k];
-            let iw = ((a.x + a.w).min(b.x + b.w) - a.x.max(b.x)).max(0.0);
-            let ih = ((a.y + a.h).min(b.y + b.h) - a.y.max(b.y)).max(0.0);
-            b.area() > 0.0 && iw * ih > max_inside * b.area()
-        });
+        let nested = out
+            .iter()
+            .any(|&k| b.area() > 0.0 && intersection(&boxes[k], b) > max_inside * b.area());
         if !nested {
             out.push(i);
         }

@@ -117,7 +117,8 @@ const TIP_SCATTER_DEG: f64 = 2.0;
 const MAX_RING_RIM_APART: f64 = 0.15;
 
 /// Half the side of the closing square that tells the print from shadows, as a share of
-/// the dial's radius.
+/// the dial's radius (real water-meter crops: MAE 0.0596 / 0.0593 / 0.0597 dial units at
+/// 0.04 / 0.06 / 0.1).
 const THIN_PRINT_SHARE: f64 = 0.06;
 
 impl Reader {

@@ -356,14 +356,38 @@ impl Reader {
                 }
                 let mut map = self.rectify_by_rim(&gray, &circle);
                 watch.lap(&mut t, "rim");
-                if let Some(ring) = self.ring_centre(image, &gray, &circle, &map) {
-                    map = map.with_pivot_at(ring.center_px);
-                    ev.ring_center_px = Some(ring.center_px);
+                if let Some(mut ring) = self.ring_centre(image, &gray, &circle, &map) {
                     // The printed ring is concentric with the dial's rim: far apart, one
                     // of the two is something else (a housing's edge, a shadow's).
-                    let apart = (ring.center_px[0] - circle.center_px[0])
-                        .hypot(ring.center_px[1] - circle.center_px[1])
-                        / circle.radius_px;
+                    let apart_from = |ring: &crate::ring::RingCentre, c: [f64; 2]| {
+                        (ring.center_px[0] - c[0]).hypot(ring.center_px[1] - c[1])
+                            / circle.radius_px
+                    };
+                    let mut apart = apart_from(&ring, circle.center_px);
+                    if ev.method == Some("rim-geometry") && apart > MAX_RING_RIM_APART {
+                        // The ring is the better of the two (simulated views: its centre
+                        // within 0.1 of the radius, the circle's 0.16-0.55 off): seek the
+                        // rim again about it, and keep what it finds if the two then agree.
+                        let about_ring = crate::dial::Circle {
+                            center_px: ring.center_px,
+                            ..circle
+                        };
+                        if let Some(e) = rim_ellipse(&gray, &about_ring) {
+                            let refit = self.face_from_ellipse(&e);
+                            if let Some(again) = self.ring_centre(image, &gray, &about_ring, &refit)
+                                && apart_from(&again, e.center_px) <= MAX_RING_RIM_APART
+                            {
+                                ev.method = Some("rim-geometry (rim sought again about the ring)");
+                                ev.dial_circle_px =
+                                    Some([e.center_px[0], e.center_px[1], e.semi_major_px]);
+                                map = refit;
+                                apart = apart_from(&again, e.center_px);
+                                ring = again;
+                            }
+                        }
+                    }
+                    map = map.with_pivot_at(ring.center_px);
+                    ev.ring_center_px = Some(ring.center_px);
                     if ev.method == Some("rim-geometry") && apart > MAX_RING_RIM_APART {
                         reasons.push(format!(
                             "the printed ring's centre is {:.0} % of the radius from the rim's: \
@@ -720,26 +744,28 @@ impl Reader {
     }
 
     /// Front view from the dial's rim: the ellipse a circle makes when seen at an angle,
-    /// undone by the affine map that turns it back into the dial's circle (roll assumed 0).
+    /// undone by the affine map that turns it back into the dial's circle (roll assumed 0);
+    /// the circle itself, taken face on, where no fitting ellipse is found.
     fn rectify_by_rim(
         &self,
         gray: &crate::gray::GrayF32,
         circle: &crate::dial::Circle,
     ) -> FaceToImage {
+        match rim_ellipse(gray, circle) {
+            Some(e) => self.face_from_ellipse(&e),
+            None => self.face_from_ellipse(&crate::dial::Ellipse {
+                center_px: circle.center_px,
+                semi_major_px: circle.radius_px,
+                semi_minor_px: circle.radius_px,
+                angle_rad: 0.0,
+            }),
+        }
+    }
+
+    /// The affine map taking the dial's face (millimetres about the pivot) onto `e`.
+    fn face_from_ellipse(&self, e: &crate::dial::Ellipse) -> FaceToImage {
         let radius_mm = self.spec.dial_diameter_mm / 2.0;
-        let rim = rim_points(gray, circle, &RimOptions::default());
-        let ellipse = fit_ellipse(&rim).filter(|e| {
-            let ratio = e.semi_minor_px / e.semi_major_px;
-            let shift =
-                (e.center_px[0] - circle.center_px[0]).hypot(e.center_px[1] - circle.center_px[1]);
-            ratio > 0.6
-                && shift < circle.radius_px * 0.2
-                && (e.semi_major_px / circle.radius_px - 1.0).abs() < 0.25
-        });
-        let (c, a, b, phi) = match ellipse {
-            Some(e) => (e.center_px, e.semi_major_px, e.semi_minor_px, e.angle_rad),
-            None => (circle.center_px, circle.radius_px, circle.radius_px, 0.0),
-        };
+        let (c, a, b, phi) = (e.center_px, e.semi_major_px, e.semi_minor_px, e.angle_rad);
         // image = c + R(phi) diag(a, b) R(-phi) * (face_mm / radius_mm)
         let (s, co) = phi.sin_cos();
         let r = nalgebra::Matrix2::new(co, -s, s, co);
@@ -759,6 +785,24 @@ impl Reader {
             image_from_face_mm: Homography(h),
         }
     }
+}
+
+/// The ellipse of the dial's rim near `circle`: edges along rays from its centre
+/// ([`rim_points`]), fitted, and kept only if it is near the circle in place, size and
+/// shape (a circle seen within about 50 degrees of its axis).
+fn rim_ellipse(
+    gray: &crate::gray::GrayF32,
+    circle: &crate::dial::Circle,
+) -> Option<crate::dial::Ellipse> {
+    let rim = rim_points(gray, circle, &RimOptions::default());
+    fit_ellipse(&rim).filter(|e| {
+        let ratio = e.semi_minor_px / e.semi_major_px;
+        let shift =
+            (e.center_px[0] - circle.center_px[0]).hypot(e.center_px[1] - circle.center_px[1]);
+        ratio > 0.6
+            && shift < circle.radius_px * 0.2
+            && (e.semi_major_px / circle.radius_px - 1.0).abs() < 0.25
+    })
 }
 
 /// A pointer direction with its evidence.

@@ -119,6 +119,10 @@ pub struct TrainDetectorArgs {
     /// what they gave (with --add-stride8-head, or weights that have the head).
     #[arg(long = "stride8-head-only")]
     pub stride8_head_only: bool,
+    /// Weighs up confident false objects in the loss: a prediction of an object that is not
+    /// there counts 1 + GAIN * p^2 times (p its objectness); 0 is the plain YOLOv3 loss.
+    #[arg(long, value_name = "GAIN", default_value_t = 0.0)]
+    pub hard_negative_gain: f32,
     /// Adam's learning rate.
     #[arg(long, default_value_t = 1e-3)]
     pub lr: f64,

@@ -162,6 +162,39 @@ pub fn build_targets(
     out
 }
 
+/// Weighs up the "no object" term where the network is confident of an object that is not
+/// there: each unignored negative's weight becomes `1 + gain * p^2`, `p` its predicted
+/// objectness (focal loss's modulation, on the negatives alone). The few round things that
+/// look most like a gauge (a sign with a bar, a striped vent, a lamp in a box) decide the
+/// detector's false positives at a low rate, and among thousands of easy negatives their
+/// plain cross-entropy hardly moves it. `raw` as for [`build_targets`]; a gain of 0 leaves
+/// the weights as they are.
+pub fn weigh_hard_negatives(
+    targets: &mut [ScaleTargets],
+    raw: &[&[f32]],
+    sides: &[(usize, usize)],
+    num_classes: usize,
+    gain: f32,
+) {
+    if gain == 0.0 {
+        return;
+    }
+    let vpa = values_per_anchor(num_classes);
+    for (s, t) in targets.iter_mut().enumerate() {
+        let (h, w) = sides[s];
+        let plane = h * w;
+        for (i, weight) in t.objectness_weight.iter_mut().enumerate() {
+            if t.objectness[i] != 0.0 || *weight == 0.0 {
+                continue;
+            }
+            // i = (ba * h + y) * w + x with ba = b * anchors + a; raw has vpa planes per ba.
+            let (ba, cell) = (i / plane, i % plane);
+            let p = sigmoid(raw[s][(ba * vpa + 4) * plane + cell]);
+            *weight *= 1.0 + gain * p * p;
+        }
+    }
+}
+
 /// The loss of one scale's output `[batch, 3 (5 + C), h, w]` against its targets.
 pub fn scale_loss(output: Tensor<4>, t: &ScaleTargets, num_classes: usize) -> LossTerms {
     let [b, _, h, w] = output.dims();
@@ -294,6 +327,39 @@ mod tests {
             large.iter().map(|t| t.positives).collect::<Vec<_>>(),
             [0, 1, 0]
         );
+    }
+
+    #[test]
+    fn confident_false_objects_weigh_more_and_gauges_and_ignored_ones_do_not() {
+        let c = 1;
+        let sides = [(2, 2)];
+        let mut raw = vec![-10.0f32; 3 * (5 + c) * 4];
+        // anchor 0: cell 0 confident (p = 0.9), cell 1 unsure (p = 0.5), cell 2 confident.
+        raw[4 * 4] = (0.9f32 / 0.1).ln();
+        raw[4 * 4 + 2] = (0.9f32 / 0.1).ln();
+        raw[4 * 4 + 1] = 0.0;
+        let plain = ScaleTargets {
+            objectness: vec![0.0; 12],
+            objectness_weight: vec![1.0; 12],
+            positives: 1,
+            ..ScaleTargets::default()
+        };
+        let mut t = vec![plain.clone()];
+        t[0].objectness[2] = 1.0; // a gauge's prediction
+        t[0].objectness_weight[3] = 0.0; // ignored
+        weigh_hard_negatives(&mut t, &[&raw], &sides, c, 4.0);
+        let w = &t[0].objectness_weight;
+        assert!((w[0] - (1.0 + 4.0 * 0.81)).abs() < 1e-4, "{}", w[0]);
+        assert!((w[1] - 2.0).abs() < 1e-4, "{}", w[1]);
+        assert_eq!(w[2], 1.0, "a gauge's weight is its own");
+        assert_eq!(w[3], 0.0, "an ignored prediction stays ignored");
+        assert!(
+            w[4] < 1.0 + 1e-6 && w[4] >= 1.0,
+            "an easy negative keeps about 1"
+        );
+        let mut unchanged = vec![plain.clone()];
+        weigh_hard_negatives(&mut unchanged, &[&raw], &sides, c, 0.0);
+        assert_eq!(unchanged[0].objectness_weight, plain.objectness_weight);
     }
 
     #[test]

@@ -19,7 +19,7 @@ use rayon::prelude::*;
 
 use crate::data::{AugmentOptions, Augmented, Example, augment, load_dataset};
 use crate::error::TrainError;
-use crate::loss::{FINEST_MAX_SIDE_PX, LossTerms, build_targets, scale_loss};
+use crate::loss::{FINEST_MAX_SIDE_PX, LossTerms, build_targets, scale_loss, weigh_hard_negatives};
 use crate::model::YoloTinyDw;
 
 /// How to train.
@@ -60,6 +60,9 @@ pub struct TrainConfig {
     /// A stride-8 head stage: only that head learns, so the paper's two heads give exactly
     /// what they gave ([`YoloTinyDw::with_only_finest_head_trainable`]).
     pub finest_head_only: bool,
+    /// Weighs up confident false objects: a negative's objectness weight is
+    /// `1 + gain * p^2` ([`weigh_hard_negatives`]); 0 is the plain YOLOv3 loss.
+    pub hard_negative_gain: f32,
 }
 
 /// Where the cosine decay ends, as a fraction of the learning rate.
@@ -259,7 +262,15 @@ pub fn train(
             .map(|&s| (side / s, side / s))
             .collect();
         let boxes: Vec<_> = crops.iter().map(|c| c.boxes.clone()).collect();
-        let targets = build_targets(&boxes, &raw, &sides, &anchors, classes.len(), [side, side]);
+        let mut targets =
+            build_targets(&boxes, &raw, &sides, &anchors, classes.len(), [side, side]);
+        weigh_hard_negatives(
+            &mut targets,
+            &raw,
+            &sides,
+            classes.len(),
+            config.hard_negative_gain,
+        );
         let terms: Vec<LossTerms> = maps
             .into_iter()
             .zip(&targets)
@@ -404,6 +415,7 @@ mod tests {
             type_head_only: false,
             add_finest_head: false,
             finest_head_only: false,
+            hard_negative_gain: 0.0,
         }
     }
 

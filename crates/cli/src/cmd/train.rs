@@ -32,7 +32,14 @@ pub fn run(args: &TrainDetectorArgs) -> anyhow::Result<()> {
         type_head_only: args.type_head_only,
         add_finest_head: args.add_stride8_head,
         finest_head_only: args.stride8_head_only,
+        hard_negative_gain: args.hard_negative_gain,
     };
+    if !(args.hard_negative_gain >= 0.0 && args.hard_negative_gain.is_finite()) {
+        anyhow::bail!(
+            "--hard-negative-gain must be a finite number of at least 0, not {}",
+            args.hard_negative_gain
+        );
+    }
     if args.type_head_only && args.stride8_head_only {
         anyhow::bail!("--type-head-only and --stride8-head-only train different layers: give one");
     }

@@ -559,3 +559,20 @@ fn detect_finds_the_gauge_and_goes_on_past_bad_files() {
     assert_clean_failure(&o);
     assert!(String::from_utf8_lossy(&o.stderr).contains("--max-inside"));
 }
+
+#[test]
+fn train_detector_refuses_a_bad_hard_negative_gain_before_any_work() {
+    let dir = scratch("bad-gain");
+    let out = dir.join("w.gbdw");
+    for gain in ["-1", "nan", "inf"] {
+        let flag = format!("--hard-negative-gain={gain}");
+        let o = gaugebot(&["train-detector", "--data", s(&dir), "--out", s(&out), &flag]);
+        assert_clean_failure(&o);
+        assert!(
+            stderr(&o).contains("--hard-negative-gain"),
+            "{}",
+            stderr(&o)
+        );
+        assert!(!out.exists(), "nothing is written for gain {gain}");
+    }
+}

@@ -178,7 +178,9 @@ pub fn build_targets(
 /// plain cross-entropy hardly moves it. Predictions near a gauge ([`ScaleTargets::near_gauge`])
 /// keep their weight: weighed up, they taught the network to doubt gauges too (400 test
 /// frames: TPR at score 0.5 91.2 -> 89.6 %, held-out designs 90.4 -> 85.6 %, at a gain of 4).
-/// `raw` as for [`build_targets`]; a gain of 0 leaves the weights as they are.
+/// Kept out of the committed weights: neither form, at a gain of 4, found more gauges or
+/// fewer false ones (README, Detection), so training defaults to a gain of 0. `raw` as for
+/// [`build_targets`]; a gain of 0 leaves the weights as they are.
 pub fn weigh_hard_negatives(
     targets: &mut [ScaleTargets],
     raw: &[&[f32]],

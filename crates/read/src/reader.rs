@@ -375,13 +375,14 @@ impl Reader {
                         if let Some(e) = rim_ellipse(&gray, &about_ring) {
                             let refit = self.face_from_ellipse(&e);
                             if let Some(again) = self.ring_centre(image, &gray, &about_ring, &refit)
-                                && apart_from(&again, e.center_px) <= MAX_RING_RIM_APART
+                                && let now = apart_from(&again, e.center_px)
+                                && now <= MAX_RING_RIM_APART
                             {
                                 ev.method = Some("rim-geometry (rim sought again about the ring)");
                                 ev.dial_circle_px =
                                     Some([e.center_px[0], e.center_px[1], e.semi_major_px]);
                                 map = refit;
-                                apart = apart_from(&again, e.center_px);
+                                apart = now;
                                 ring = again;
                             }
                         }

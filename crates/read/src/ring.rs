@@ -125,6 +125,7 @@ impl Weighted {
     }
 
     /// Bilinear `(darkness * weight, weight)` at continuous coordinates; `None` outside.
+    #[inline(always)]
     fn at(&self, x: f64, y: f64) -> Option<[f32; 2]> {
         let (fx, fy) = (x - 0.5, y - 0.5);
         if fx < 0.0 || fy < 0.0 || fx > (self.width - 1) as f64 || fy > (self.height - 1) as f64 {
@@ -297,14 +298,25 @@ pub fn print_ring_centre(
         best = (guess_score, guess);
     }
     // Pattern search: move to the best of the four neighbours until none is better, then
-    // halve the step; down to a tenth of a pixel.
+    // halve the step; down to a tenth of a pixel. A move comes back to where it came
+    // from as a neighbour; those scores are kept rather than computed again.
+    let mut seen: Vec<([u64; 2], f64)> = Vec::new();
+    let mut score_once = |c: [f64; 2]| {
+        let key = [c[0].to_bits(), c[1].to_bits()];
+        if let Some(&(_, s)) = seen.iter().find(|(k, _)| *k == key) {
+            return s;
+        }
+        let s = score(c);
+        seen.push((key, s));
+        s
+    };
     let mut step = step / 2.0;
     while step >= 0.1 {
         loop {
             let mut moved = false;
             for (dx, dy) in [(0.0, -1.0), (-1.0, 0.0), (1.0, 0.0), (0.0, 1.0)] {
                 let c = [best.1[0] + dx * step, best.1[1] + dy * step];
-                let s = score(c);
+                let s = score_once(c);
                 if s > best.0 {
                     best = (s, c);
                     moved = true;

@@ -202,11 +202,20 @@ fn sharpness(
     let mut profile = [0.0f64; 96];
     let mut coverage = [0.0f64; 96];
     let radii = radii.min(profile.len());
+    // The directions sampled, as a plain slice (a stepping iterator in the inner loop costs
+    // more than the samples' arithmetic).
+    let thinned: Vec<(f64, f64)>;
+    let sampled: &[(f64, f64)] = if thin == 1 {
+        &directions.0
+    } else {
+        thinned = directions.0.iter().step_by(thin).copied().collect();
+        &thinned
+    };
     for k in 0..radii {
         let r = search.min_radius_px
             + (search.max_radius_px - search.min_radius_px) * k as f64 / (radii - 1) as f64;
         let (mut sum, mut weights) = (0.0f32, 0.0f32);
-        for &(dx, dy) in directions.0.iter().step_by(thin) {
+        for &(dx, dy) in sampled {
             if let Some([dw, w]) = image.at(center[0] + r * dx, center[1] + r * dy) {
                 sum += dw;
                 weights += w;

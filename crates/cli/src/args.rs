@@ -61,6 +61,10 @@ pub struct DetectArgs {
     /// or print scored as a gauge); 1 keeps them all.
     #[arg(long, value_name = "SHARE", default_value_t = 0.6)]
     pub max_inside: f32,
+    /// Non-maximum suppression: a box overlapping a better one by more than this IoU is
+    /// dropped.
+    #[arg(long, value_name = "IOU", default_value_t = 0.45)]
+    pub nms_iou: f32,
 }
 
 /// `gaugebot train-detector`.
@@ -192,6 +196,10 @@ pub struct BenchDetectArgs {
     /// or print scored as a gauge); 1 keeps them all.
     #[arg(long, value_name = "SHARE", default_value_t = 0.6)]
     pub max_inside: f32,
+    /// Non-maximum suppression: a box overlapping a better one by more than this IoU is
+    /// dropped.
+    #[arg(long, value_name = "IOU", default_value_t = 0.45)]
+    pub nms_iou: f32,
     /// Write the ROC curve here.
     #[arg(long, value_name = "PNG", default_value = "docs/detect-roc.png")]
     pub roc_png: PathBuf,

@@ -558,6 +558,16 @@ fn detect_finds_the_gauge_and_goes_on_past_bad_files() {
     let o = gaugebot(&["detect", s(&good), "--max-inside", "2"]);
     assert_clean_failure(&o);
     assert!(String::from_utf8_lossy(&o.stderr).contains("--max-inside"));
+    // Nor an overlap of none, more than all, or not a number.
+    for iou in ["0", "1.5", "nan"] {
+        let flag = format!("--nms-iou={iou}");
+        let o = gaugebot(&["detect", s(&good), &flag]);
+        assert_clean_failure(&o);
+        assert!(
+            String::from_utf8_lossy(&o.stderr).contains("--nms-iou"),
+            "{iou}"
+        );
+    }
 }
 
 #[test]

@@ -95,12 +95,14 @@ struct TestFrame {
 pub fn run(args: &BenchDetectArgs) -> anyhow::Result<()> {
     super::detect::check_input_sides(args.input, args.min_input)?;
     super::detect::check_max_inside(args.max_inside)?;
+    super::detect::check_nms_iou(args.nms_iou)?;
     let detector = super::detect::load_detector(
         args.weights.as_deref(),
         DetectOptions {
             input_long_side_px: args.input,
             min_input_long_side_px: args.min_input,
             max_inside: args.max_inside,
+            nms_iou: args.nms_iou,
             ..DetectOptions::default()
         },
     )?;

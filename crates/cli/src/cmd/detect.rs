@@ -59,6 +59,7 @@ pub fn run(args: &DetectArgs) -> anyhow::Result<()> {
     }
     check_input_sides(args.input, args.min_input)?;
     check_max_inside(args.max_inside)?;
+    check_nms_iou(args.nms_iou)?;
     let detector = load_detector(
         args.weights.as_deref(),
         DetectOptions {
@@ -66,6 +67,7 @@ pub fn run(args: &DetectArgs) -> anyhow::Result<()> {
             input_long_side_px: args.input,
             min_input_long_side_px: args.min_input,
             max_inside: args.max_inside,
+            nms_iou: args.nms_iou,
             ..DetectOptions::default()
         },
     )?;
@@ -181,6 +183,15 @@ pub fn draw_box(out: &mut image::RgbImage, b: &BoxPx, colour: image::Rgb<u8>) {
 pub fn check_max_inside(share: f32) -> anyhow::Result<()> {
     if !(0.0..=1.0).contains(&share) {
         anyhow::bail!("--max-inside must be within 0..1");
+    }
+    Ok(())
+}
+
+/// `--nms-iou` must be an overlap above 0 (at 0 every box would suppress its neighbours
+/// however far apart) and at most 1.
+pub fn check_nms_iou(iou: f32) -> anyhow::Result<()> {
+    if !(iou > 0.0 && iou <= 1.0) {
+        anyhow::bail!("--nms-iou must be above 0 and at most 1");
     }
     Ok(())
 }

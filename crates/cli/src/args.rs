@@ -63,7 +63,7 @@ pub struct DetectArgs {
     pub max_inside: f32,
     /// Non-maximum suppression: a box overlapping a better one by more than this IoU is
     /// dropped.
-    #[arg(long, value_name = "IOU", default_value_t = 0.45)]
+    #[arg(long, value_name = "IOU", default_value_t = 0.3)]
     pub nms_iou: f32,
 }
 
@@ -198,7 +198,7 @@ pub struct BenchDetectArgs {
     pub max_inside: f32,
     /// Non-maximum suppression: a box overlapping a better one by more than this IoU is
     /// dropped.
-    #[arg(long, value_name = "IOU", default_value_t = 0.45)]
+    #[arg(long, value_name = "IOU", default_value_t = 0.3)]
     pub nms_iou: f32,
     /// Write the ROC curve here.
     #[arg(long, value_name = "PNG", default_value = "docs/detect-roc.png")]

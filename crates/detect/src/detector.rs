@@ -20,7 +20,13 @@ pub const INPUT_SIDE_RANGE_PX: std::ops::RangeInclusive<usize> = 32..=4096;
 pub struct DetectOptions {
     /// Lowest score reported (the paper's objectness threshold, 0.5).
     pub threshold: f32,
-    /// Boxes overlapping a better one by more than this IoU are dropped.
+    /// Boxes overlapping a better one by more than this IoU are dropped. 0.3, not
+    /// YOLOv3's 0.45: a small gauge or one cut by the frame's edge often gets a second,
+    /// shifted or larger box overlapping the first by 0.3-0.45, a false positive beside a
+    /// true one, while gauges side by side overlap far less (`gaugebot bench detect
+    /// --nms-iou`: on 200 frames of seed 777, FP per frame at score 0.5 0.060 -> 0.045, TPR
+    /// at FPR 0.005 / 0.020 83.9 / 86.0 -> 84.4 / 88.7 %, no gauge lost; then the same on
+    /// the 400 test frames, where the real close-ups' false boxes fell 0.024 -> 0.003).
     pub nms_iou: f32,
     /// Longer side of the network input for an image larger than it, pixels (the shorter
     /// side is the frame's, scaled, rounded up to a multiple of 32). 512, not the paper's
@@ -50,7 +56,7 @@ impl Default for DetectOptions {
     fn default() -> Self {
         Self {
             threshold: 0.5,
-            nms_iou: 0.45,
+            nms_iou: 0.3,
             input_long_side_px: 512,
             min_input_long_side_px: 416,
             max_detections: 32,

@@ -188,8 +188,8 @@ impl Directions {
     }
 }
 
-/// [`profile_sharpness`] on a prepared image, with every `thin`-th angle and radius (the
-/// coarse grid's cheaper look).
+/// [`profile_sharpness`] on a prepared image, along `directions` (all of the search's, or
+/// every other one for the coarse grid's cheaper look) and at every `thin`-th radius.
 fn sharpness(
     image: &Weighted,
     directions: &Directions,
@@ -198,24 +198,15 @@ fn sharpness(
     thin: usize,
 ) -> f64 {
     let radii = (search.radii.max(2) / thin).max(2);
-    let angles = directions.0.len().div_ceil(thin);
+    let angles = directions.0.len();
     let mut profile = [0.0f64; 96];
     let mut coverage = [0.0f64; 96];
     let radii = radii.min(profile.len());
-    // The directions sampled, as a plain slice (a stepping iterator in the inner loop costs
-    // more than the samples' arithmetic).
-    let thinned: Vec<(f64, f64)>;
-    let sampled: &[(f64, f64)] = if thin == 1 {
-        &directions.0
-    } else {
-        thinned = directions.0.iter().step_by(thin).copied().collect();
-        &thinned
-    };
     for k in 0..radii {
         let r = search.min_radius_px
             + (search.max_radius_px - search.min_radius_px) * k as f64 / (radii - 1) as f64;
         let (mut sum, mut weights) = (0.0f32, 0.0f32);
-        for &(dx, dy) in sampled {
+        for &(dx, dy) in &directions.0 {
             if let Some([dw, w]) = image.at(center[0] + r * dx, center[1] + r * dy) {
                 sum += dw;
                 weights += w;
@@ -287,7 +278,10 @@ pub fn print_ring_centre(
                 .collect(),
         }
     };
-    let coarse = |c: [f64; 2]| sharpness(&blurred, &directions, c, search, 2);
+    // Every other direction, as a plain list once (a stepping iterator in the inner loop
+    // costs more than the samples' arithmetic).
+    let every_other = Directions(directions.0.iter().step_by(2).copied().collect());
+    let coarse = |c: [f64; 2]| sharpness(&blurred, &every_other, c, search, 2);
     let mut start = (coarse(guess), guess);
     for j in 0..grid {
         for i in 0..grid {

@@ -402,6 +402,10 @@ pub struct SceneArgs {
     /// Height of the gauge above the floor, metres (default 1.1-1.5 from the seed).
     #[arg(long)]
     pub height_m: Option<f64>,
+    /// Round objects that are not gauges added beyond the usual clutter (as `dataset
+    /// --round-decoys`).
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    pub round_decoys: usize,
     /// Image width, pixels.
     #[arg(long, default_value_t = 768)]
     pub width: u32,
@@ -450,6 +454,10 @@ pub struct DatasetArgs {
     /// Rays per pixel along each axis (1 renders about four times faster than 2).
     #[arg(long, default_value_t = 2)]
     pub samples: u32,
+    /// Round objects that are not gauges (handwheels, rings, discs, lamps) added to every
+    /// detect frame beyond the usual clutter: hard negatives for training.
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    pub round_decoys: usize,
     /// Replace an existing dataset in --out.
     #[arg(long)]
     pub overwrite: bool,

@@ -45,6 +45,9 @@ pub struct DatasetConfig {
     pub read_types: Vec<GaugeSpec>,
     /// Families of random designs for the detect task (empty = all).
     pub families: Vec<DesignFamily>,
+    /// Round non-gauge objects added to every detect frame beyond the usual clutter
+    /// (hard negatives; see [`SceneRequest::round_decoys`]). 0 leaves the frames as they were.
+    pub round_decoys: usize,
     /// Renderer quality.
     pub render: RenderOptions,
 }
@@ -102,6 +105,7 @@ pub fn image_request(config: &DatasetConfig, index: usize) -> (u64, SceneRequest
                 0
             };
             request.extra_families = config.families.clone();
+            request.round_decoys = config.round_decoys;
         }
         Task::Read => {
             request.view = View::Zoomed;
@@ -194,6 +198,7 @@ mod tests {
             gauge: None,
             read_types: Vec::new(),
             families: vec![DesignFamily::PanelMeter, DesignFamily::MeterDial],
+            round_decoys: 0,
             render: RenderOptions::default(),
         };
         let mut with_extras = 0;

@@ -96,6 +96,10 @@ pub struct SceneRequest {
     /// The families the extra gauges' designs come from; empty means every family. A
     /// training set gives its own families, so that held-out ones stay out of it.
     pub extra_families: Vec<DesignFamily>,
+    /// Round objects that are not gauges (handwheels, rings, discs, indicator lamps) added
+    /// beyond the usual clutter: hard negatives for training a detector. They are drawn
+    /// from a stream of their own, so a scene with none is the scene it always was.
+    pub round_decoys: usize,
 }
 
 impl Default for SceneRequest {
@@ -112,6 +116,7 @@ impl Default for SceneRequest {
             size_px: [768, 432],
             extra_gauges: 0,
             extra_families: Vec::new(),
+            round_decoys: 0,
         }
     }
 }
@@ -320,6 +325,19 @@ pub fn generate(seed: u64, request: &SceneRequest) -> Generated {
         mount_front_y,
         &gauges,
     );
+    if request.round_decoys > 0 {
+        let mut decoy_rng = Rng::derive(seed, 0xdec0);
+        for _ in 0..request.round_decoys {
+            let x = gauge_x + decoy_rng.range(-1.6, 1.6);
+            let z = (height + decoy_rng.range(-0.9, 0.9)).max(0.1);
+            let y = mount_front_y - decoy_rng.range(0.002, 0.02);
+            if decoy_rng.chance(0.3) {
+                indicator_lamp(&mut decoy_rng, &mut objects, [x, y, z], &gauges);
+            } else {
+                round_thing(&mut decoy_rng, &mut objects, [x, y, z], &gauges);
+            }
+        }
+    }
     let occlusion = request.occlusion.unwrap_or_else(|| {
         *rng.pick(&[
             Occlusion::None,
@@ -522,13 +540,7 @@ fn add_clutter(
     front_y: f64,
     gauges: &[PlacedGauge],
 ) {
-    let keep_clear = |x: f64, z: f64, r: f64| {
-        gauges.iter().all(|g| {
-            let [px, _, pz] = g.pivot_in_world;
-            let gr = g.spec.housing_extent_mm() * 0.0005;
-            (x - px).hypot(z - pz) > gr + r + 0.02
-        })
-    };
+    let keep_clear = |x: f64, z: f64, r: f64| clear_of_gauges(gauges, x, z, r);
     let count = rng.below(14) + 4;
     for _ in 0..count {
         let x = gx + rng.range(-1.6, 1.6);
@@ -613,75 +625,8 @@ fn add_clutter(
                     });
                 }
             }
-            3 => {
-                // Indicator lamp: a lit or unlit coloured disc in a dark ring.
-                let r = rng.range(0.01, 0.03);
-                if keep_clear(x, z, r * 1.5) {
-                    let color = *rng.pick(&[
-                        [0.9, 0.1, 0.05],
-                        [0.1, 0.8, 0.15],
-                        [0.95, 0.7, 0.05],
-                        [0.9, 0.9, 0.9],
-                    ]);
-                    let lit = rng.chance(0.5);
-                    objects.push(disc(
-                        Point3::new(x, y - 0.004, z),
-                        0.0,
-                        r,
-                        color,
-                        if lit {
-                            color.map(|c| c * 1.5)
-                        } else {
-                            [0.0; 3]
-                        },
-                    ));
-                    objects.push(disc(
-                        Point3::new(x, y - 0.003, z),
-                        r,
-                        r * 1.5,
-                        [0.08, 0.08, 0.08],
-                        [0.0; 3],
-                    ));
-                }
-            }
-            4 => {
-                // Round things that are not gauges: vents, stickers, handwheels, clocks' backs.
-                let r = rng.range(0.03, 0.12);
-                if keep_clear(x, z, r) {
-                    let color = *rng.pick(&[
-                        [0.8, 0.8, 0.78],
-                        [0.6, 0.1, 0.1],
-                        [0.15, 0.15, 0.15],
-                        [0.9, 0.75, 0.1],
-                    ]);
-                    let hole = if rng.chance(0.5) {
-                        r * rng.range(0.6, 0.85)
-                    } else {
-                        0.0
-                    };
-                    let mut o = disc(Point3::new(x, y - 0.01, z), hole, r, color, [0.0; 3]);
-                    if rng.chance(0.4) {
-                        o.material.pattern = Pattern::Stripes { period_m: r * 0.2 };
-                        o.material.accent = color.map(|c| c * 0.3);
-                    }
-                    objects.push(o);
-                    if hole > 0.0 {
-                        // Spokes of a handwheel.
-                        objects.push(SceneObject {
-                            shape: Shape::Rect {
-                                center: Point3::new(x, y - 0.012, z),
-                                u: Vector3::x(),
-                                v: -Vector3::z(),
-                                half_u: hole,
-                                half_v: r * 0.06,
-                            },
-                            material: Material::matte(color),
-                            casts_shadow: true,
-                            occludes_gauge: None,
-                        });
-                    }
-                }
-            }
+            3 => indicator_lamp(rng, objects, [x, y, z], gauges),
+            4 => round_thing(rng, objects, [x, y, z], gauges),
             5 => {
                 // Cable tray: a long shallow box high or low.
                 let tz = if rng.chance(0.5) {
@@ -734,6 +679,97 @@ fn add_clutter(
                     });
                 }
             }
+        }
+    }
+}
+
+/// Whether a round object of radius `r` at `(x, z)` on the wall leaves every gauge clear.
+fn clear_of_gauges(gauges: &[PlacedGauge], x: f64, z: f64, r: f64) -> bool {
+    gauges.iter().all(|g| {
+        let [px, _, pz] = g.pivot_in_world;
+        let gr = g.spec.housing_extent_mm() * 0.0005;
+        (x - px).hypot(z - pz) > gr + r + 0.02
+    })
+}
+
+/// Indicator lamp at `[x, y, z]`: a lit or unlit coloured disc in a dark ring.
+fn indicator_lamp(
+    rng: &mut Rng,
+    objects: &mut Vec<SceneObject>,
+    [x, y, z]: [f64; 3],
+    gauges: &[PlacedGauge],
+) {
+    let r = rng.range(0.01, 0.03);
+    if clear_of_gauges(gauges, x, z, r * 1.5) {
+        let color = *rng.pick(&[
+            [0.9, 0.1, 0.05],
+            [0.1, 0.8, 0.15],
+            [0.95, 0.7, 0.05],
+            [0.9, 0.9, 0.9],
+        ]);
+        let lit = rng.chance(0.5);
+        objects.push(disc(
+            Point3::new(x, y - 0.004, z),
+            0.0,
+            r,
+            color,
+            if lit {
+                color.map(|c| c * 1.5)
+            } else {
+                [0.0; 3]
+            },
+        ));
+        objects.push(disc(
+            Point3::new(x, y - 0.003, z),
+            r,
+            r * 1.5,
+            [0.08, 0.08, 0.08],
+            [0.0; 3],
+        ));
+    }
+}
+
+/// A round thing that is not a gauge at `[x, y, z]`: a vent, sticker, handwheel, a clock's
+/// back.
+fn round_thing(
+    rng: &mut Rng,
+    objects: &mut Vec<SceneObject>,
+    [x, y, z]: [f64; 3],
+    gauges: &[PlacedGauge],
+) {
+    let r = rng.range(0.03, 0.12);
+    if clear_of_gauges(gauges, x, z, r) {
+        let color = *rng.pick(&[
+            [0.8, 0.8, 0.78],
+            [0.6, 0.1, 0.1],
+            [0.15, 0.15, 0.15],
+            [0.9, 0.75, 0.1],
+        ]);
+        let hole = if rng.chance(0.5) {
+            r * rng.range(0.6, 0.85)
+        } else {
+            0.0
+        };
+        let mut o = disc(Point3::new(x, y - 0.01, z), hole, r, color, [0.0; 3]);
+        if rng.chance(0.4) {
+            o.material.pattern = Pattern::Stripes { period_m: r * 0.2 };
+            o.material.accent = color.map(|c| c * 0.3);
+        }
+        objects.push(o);
+        if hole > 0.0 {
+            // Spokes of a handwheel.
+            objects.push(SceneObject {
+                shape: Shape::Rect {
+                    center: Point3::new(x, y - 0.012, z),
+                    u: Vector3::x(),
+                    v: -Vector3::z(),
+                    half_u: hole,
+                    half_v: r * 0.06,
+                },
+                material: Material::matte(color),
+                casts_shadow: true,
+                occludes_gauge: None,
+            });
         }
     }
 }
@@ -870,6 +906,29 @@ mod tests {
         assert!((segment_fraction(0.0) - 0.5).abs() < 1e-12);
         assert!(segment_fraction(1.0).abs() < 1e-12);
         assert!((segment_fraction(-1.0) - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn round_decoys_add_objects_and_change_nothing_else() {
+        let plain = SceneRequest::default();
+        let with = SceneRequest {
+            round_decoys: 6,
+            ..SceneRequest::default()
+        };
+        let mut added = 0;
+        for seed in 0..8 {
+            let (a, b) = (generate(seed, &plain), generate(seed, &with));
+            // The decoys come from a stream of their own: the rest of the scene is the same.
+            assert_eq!(a.scene.gauges, b.scene.gauges);
+            assert_eq!(a.rig, b.rig);
+            assert_eq!(
+                a.scene.objects[..],
+                b.scene.objects[..a.scene.objects.len()]
+            );
+            added += b.scene.objects.len() - a.scene.objects.len();
+        }
+        // Each decoy is one to three objects unless it would cover a gauge.
+        assert!(added >= 8 * 3, "only {added} objects added over 8 scenes");
     }
 
     #[test]

@@ -116,6 +116,7 @@ pub fn run(args: &BenchDetectArgs) -> anyhow::Result<()> {
         gauge: None,
         read_types: builtins,
         families: TRAINING_FAMILIES.to_vec(),
+        round_decoys: 0,
         render: RenderOptions::default(),
     };
     let held_out: Vec<DesignFamily> = DesignFamily::ALL

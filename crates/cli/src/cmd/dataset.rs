@@ -14,6 +14,9 @@ pub fn run(args: &DatasetArgs) -> anyhow::Result<()> {
     if !(1..=8).contains(&args.samples) {
         anyhow::bail!("--samples must be 1 to 8 rays per pixel axis");
     }
+    if args.round_decoys > 0 && args.task != TaskArg::Detect {
+        anyhow::bail!("--round-decoys is for the detect task");
+    }
     if args.count == 0 {
         anyhow::bail!("--count must be at least 1");
     }
@@ -31,6 +34,7 @@ pub fn run(args: &DatasetArgs) -> anyhow::Result<()> {
             .filter(|s| args.task == TaskArg::Detect || matches!(s.template, Template::Drawn))
             .collect(),
         families,
+        round_decoys: args.round_decoys,
         render: RenderOptions {
             samples_per_axis: args.samples,
             ..RenderOptions::default()

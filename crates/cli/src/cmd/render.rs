@@ -91,6 +91,7 @@ pub fn scene(args: &SceneArgs) -> anyhow::Result<()> {
         size_px: [args.width, args.height],
         extra_gauges: 0,
         extra_families: Vec::new(),
+        round_decoys: args.round_decoys,
     };
     let frame = gaugebot_sim::render_frame(args.seed, &request, &RenderOptions::default())?;
     super::save_image(&frame.image, &args.out)?;

@@ -108,6 +108,19 @@ impl Homography {
         (mapped[0].is_finite() && mapped[1].is_finite()).then_some(mapped)
     }
 
+    /// The map restricted to the points `t * direction` of one ray from the origin: many
+    /// points along it then cost two multiply-adds per coordinate and one division.
+    pub fn along_ray(&self, direction: [f64; 2]) -> RayMap {
+        let m = &self.0;
+        let [dx, dy] = direction;
+        RayMap {
+            x: [m[(0, 0)] * dx + m[(0, 1)] * dy, m[(0, 2)]],
+            y: [m[(1, 0)] * dx + m[(1, 1)] * dy, m[(1, 2)]],
+            w: [m[(2, 0)] * dx + m[(2, 1)] * dy, m[(2, 2)]],
+            w_scale: (m[(2, 0)] * dx).abs() + (m[(2, 1)] * dy).abs(),
+        }
+    }
+
     /// The Jacobian `[[du/dx, du/dy], [dv/dx, dv/dy]]` at `p`, `None` at infinity.
     pub fn jacobian(&self, p: [f64; 2]) -> Option<[[f64; 2]; 2]> {
         let m = &self.0;
@@ -300,6 +313,35 @@ pub fn image_from_plane(
     Homography(camera.intrinsic_matrix() * columns).normalized()
 }
 
+/// A [`Homography`] along one ray from the origin ([`Homography::along_ray`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RayMap {
+    /// Numerators and denominator as `slope * t + offset`.
+    x: [f64; 2],
+    y: [f64; 2],
+    w: [f64; 2],
+    /// The size of the denominator's direction terms, for the test at infinity.
+    w_scale: f64,
+}
+
+impl RayMap {
+    /// Maps the point `t * direction`, as [`Homography::apply`] does (the same test at
+    /// infinity; the rounding may differ in the last bits).
+    #[inline]
+    pub fn at(&self, t: f64) -> Option<[f64; 2]> {
+        let w = self.w[0] * t + self.w[1];
+        let scale = self.w_scale * t.abs() + self.w[1].abs();
+        if w.is_nan() || w.abs() <= RELATIVE_W_EPSILON * scale {
+            return None;
+        }
+        let mapped = [
+            (self.x[0] * t + self.x[1]) / w,
+            (self.y[0] * t + self.y[1]) / w,
+        ];
+        (mapped[0].is_finite() && mapped[1].is_finite()).then_some(mapped)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -350,6 +392,36 @@ mod tests {
             z ^= z >> 31;
             (z >> 11) as f64 / (1u64 << 53) as f64
         }
+    }
+
+    #[test]
+    fn ray_maps_agree_with_apply() {
+        let maps = [
+            Homography::from_rows([[2.0, 0.1, 30.0], [-0.2, 1.8, 40.0], [1e-3, -2e-3, 1.0]]),
+            // A strong perspective whose horizon crosses the rays.
+            Homography::from_rows([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.5, 0.0, 1.0]]),
+        ];
+        for h in &maps {
+            for k in 0..24 {
+                let a = k as f64 * std::f64::consts::PI / 12.0;
+                let d = [a.sin(), -a.cos()];
+                let ray = h.along_ray(d);
+                for t in [0.0, 0.5, 1.0, 1.9, 2.0, 2.1, 7.5, 40.0] {
+                    let (want, got) = (h.apply([t * d[0], t * d[1]]), ray.at(t));
+                    match (want, got) {
+                        (Some(w), Some(g)) => {
+                            let err = (w[0] - g[0]).hypot(w[1] - g[1]);
+                            assert!(err <= 1e-9 * (1.0 + w[0].hypot(w[1])), "{w:?} {g:?}");
+                        }
+                        (None, None) => {}
+                        // Only at the horizon may the rounding put one on each side.
+                        _ => assert!((1.0 + 0.5 * t * d[0]).abs() < 1e-9, "{t} {d:?}"),
+                    }
+                }
+            }
+        }
+        let h = maps[1];
+        assert_eq!(h.along_ray([-1.0, 0.0]).at(2.0), None);
     }
 
     #[test]

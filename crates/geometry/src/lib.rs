@@ -84,6 +84,6 @@ mod lens;
 mod mount;
 
 pub use camera::{PinholeCamera, RadialDistortion};
-pub use homography::{Homography, image_from_plane};
+pub use homography::{Homography, RayMap, image_from_plane};
 pub use lens::ZoomLens;
 pub use mount::{PanTilt, PtzMount};

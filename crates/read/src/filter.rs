@@ -136,23 +136,30 @@ pub fn sobel(image: &GrayF32) -> Gradients {
             let up = &src[y.saturating_sub(1) * wu..][..wu];
             let mid = &src[y * wu..][..wu];
             let down = &src[(y + 1).min(hu - 1) * wu..][..wu];
-            let at = |x: usize, l: usize, r: usize| {
-                let gx = (up[r] - up[l]) + 2.0 * (mid[r] - mid[l]) + (down[r] - down[l]);
-                let gy = (down[l] - up[l]) + 2.0 * (down[x] - up[x]) + (down[r] - up[r]);
-                (gx / 8.0, gy / 8.0)
-            };
+            let rows = [up, mid, down];
             // The border columns clamp; the interior runs without, so that it vectorises.
             for x in [0, wu - 1] {
-                (row_dx[x], row_dy[x]) = at(x, x.saturating_sub(1), (x + 1).min(wu - 1));
+                (row_dx[x], row_dy[x]) =
+                    sobel_at(rows, x, x.saturating_sub(1), (x + 1).min(wu - 1));
             }
             for x in 1..wu.saturating_sub(1) {
-                (row_dx[x], row_dy[x]) = at(x, x - 1, x + 1);
+                (row_dx[x], row_dy[x]) = sobel_at(rows, x, x - 1, x + 1);
             }
         });
     Gradients {
         dx: ImageBuffer::from_raw(w, h, dx).expect("one sample per pixel"),
         dy: ImageBuffer::from_raw(w, h, dy).expect("one sample per pixel"),
     }
+}
+
+/// The Sobel derivatives at column `x` of the middle row, `l` and `r` its neighbours'
+/// columns. Always inlined: called as a closure it was, in one build, left a call per pixel
+/// (a third of the dial search's time).
+#[inline(always)]
+fn sobel_at([up, mid, down]: [&[f32]; 3], x: usize, l: usize, r: usize) -> (f32, f32) {
+    let gx = (up[r] - up[l]) + 2.0 * (mid[r] - mid[l]) + (down[r] - down[l]);
+    let gy = (down[l] - up[l]) + 2.0 * (down[x] - up[x]) + (down[r] - up[r]);
+    (gx / 8.0, gy / 8.0)
 }
 
 /// The output side for an input side resized by `scale`: rounded, at least 1.

@@ -3,7 +3,7 @@
 //! dial) through the image-from-face mapping, so every later stage works on an unwrapped,
 //! perspective-free dial without warping the whole image.
 
-use gaugebot_geometry::Homography;
+use gaugebot_geometry::{Homography, RayMap};
 use image::RgbImage;
 
 /// A polar grid of samples: `columns` angles by `rows` radii, row-major by radius.
@@ -83,17 +83,19 @@ pub fn sample_polar(
     columns: usize,
     radii_mm: &[f64],
 ) -> PolarImage {
-    // Every row shares the columns' directions: their sines and cosines once.
-    let directions: Vec<(f64, f64)> = (0..columns)
-        .map(|c| (start_deg + c as f64 * step_deg).to_radians().sin_cos())
+    // Every row shares the columns' rays: the map along each is prepared once.
+    let rays: Vec<RayMap> = (0..columns)
+        .map(|c| {
+            let (sin, cos) = (start_deg + c as f64 * step_deg).to_radians().sin_cos();
+            map.image_from_face_mm.along_ray([sin, -cos])
+        })
         .collect();
-    let h = &map.image_from_face_mm;
     let mut samples = Vec::with_capacity(columns * radii_mm.len());
     for &r in radii_mm {
-        samples.extend(directions.iter().map(|&(sin, cos)| {
-            h.apply([r * sin, -r * cos])
-                .and_then(|p| bilinear_rgb(image, p))
-        }));
+        samples.extend(
+            rays.iter()
+                .map(|ray| ray.at(r).and_then(|p| bilinear_rgb(image, p))),
+        );
     }
     PolarImage {
         start_deg,
@@ -105,6 +107,7 @@ pub fn sample_polar(
 }
 
 /// Bilinear RGB sample in `[0, 1]` at continuous pixel coordinates; `None` outside.
+#[inline]
 pub fn bilinear_rgb(image: &RgbImage, p: [f64; 2]) -> Option<[f32; 3]> {
     let (w, h) = image.dimensions();
     let fx = p[0] - 0.5;
@@ -116,18 +119,24 @@ pub fn bilinear_rgb(image: &RgbImage, p: [f64; 2]) -> Option<[f32; 3]> {
     let y0 = (fy as usize).min((h as usize).saturating_sub(2));
     let tx = (fx - x0 as f64) as f32;
     let ty = (fy - y0 as f64) as f32;
-    // Straight from the raw buffer (an image one pixel wide or high repeats its edge).
+    // Straight from the raw buffer: the two pixels of each row in one slice (an image one
+    // pixel wide or high repeats its edge).
     let (w, h) = (w as usize, h as usize);
     let raw = image.as_raw();
-    let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
-    let at = |x: usize, y: usize| {
-        let i = (y * w + x) * 3;
-        [raw[i] as f32, raw[i + 1] as f32, raw[i + 2] as f32]
+    let pair = |y: usize| -> [f32; 6] {
+        let i = (y * w + x0) * 3;
+        if w >= 2 {
+            let px: &[u8; 6] = raw[i..i + 6].try_into().expect("six bytes");
+            px.map(f32::from)
+        } else {
+            let px: &[u8; 3] = raw[i..i + 3].try_into().expect("three bytes");
+            [px[0], px[1], px[2], px[0], px[1], px[2]].map(f32::from)
+        }
     };
-    let (a, b, c, d) = (at(x0, y0), at(x1, y0), at(x0, y1), at(x1, y1));
+    let (upper, lower) = (pair(y0), pair((y0 + 1).min(h - 1)));
     Some(std::array::from_fn(|i| {
-        let top = a[i] * (1.0 - tx) + b[i] * tx;
-        let bottom = c[i] * (1.0 - tx) + d[i] * tx;
+        let top = upper[i] * (1.0 - tx) + upper[i + 3] * tx;
+        let bottom = lower[i] * (1.0 - tx) + lower[i + 3] * tx;
         (top * (1.0 - ty) + bottom * ty) / 255.0
     }))
 }
@@ -155,5 +164,21 @@ mod tests {
         assert_eq!(bilinear_rgb(&img, [5.0, 5.0]), Some([1.0, 0.0, 0.0]));
         assert_eq!(bilinear_rgb(&img, [-1.0, 5.0]), None);
         assert_eq!(bilinear_rgb(&img, [5.0, 9.9]), None);
+    }
+
+    #[test]
+    fn bilinear_weighs_the_four_neighbours() {
+        let img = RgbImage::from_fn(3, 2, |x, y| {
+            image::Rgb([(x * 100) as u8, (y * 200) as u8, 50])
+        });
+        // Between pixel centres (0.5, 0.5) and (1.5, 1.5): a quarter of the way in x, half in y.
+        let [r, g, b] = bilinear_rgb(&img, [0.75, 1.0]).unwrap();
+        assert!((r - 25.0 / 255.0).abs() < 1e-6, "{r}");
+        assert!((g - 100.0 / 255.0).abs() < 1e-6, "{g}");
+        assert!((b - 50.0 / 255.0).abs() < 1e-6, "{b}");
+        // An image one pixel wide repeats its column.
+        let thin = RgbImage::from_fn(1, 2, |_, y| image::Rgb([0, (y * 200) as u8, 0]));
+        let [_, g, _] = bilinear_rgb(&thin, [0.5, 1.0]).unwrap();
+        assert!((g - 100.0 / 255.0).abs() < 1e-6, "{g}");
     }
 }

@@ -383,6 +383,23 @@ fn dataset_writes_images_and_labels() {
     ]);
     assert_clean_failure(&o);
     assert!(stderr(&o).contains("--overwrite"), "{}", stderr(&o));
+    // Round decoys are for detection frames; a read set refuses them before writing.
+    let other = dir.with_file_name("decoys");
+    let o = gaugebot(&[
+        "dataset",
+        "--task",
+        "read",
+        "--count",
+        "1",
+        "--round-decoys",
+        "3",
+        "--out",
+        s(&other),
+        "--quiet",
+    ]);
+    assert_clean_failure(&o);
+    assert!(stderr(&o).contains("--round-decoys"), "{}", stderr(&o));
+    assert!(!other.join("labels.jsonl").exists());
 }
 
 #[test]

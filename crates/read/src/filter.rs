@@ -154,7 +154,7 @@ pub fn sobel(image: &GrayF32) -> Gradients {
 
 /// The Sobel derivatives at column `x` of the middle row, `l` and `r` its neighbours'
 /// columns. Always inlined: called as a closure it was, in one build, left a call per pixel
-/// (a third of the dial search's time).
+/// (a sixth of the dial search's instructions).
 #[inline(always)]
 fn sobel_at([up, mid, down]: [&[f32]; 3], x: usize, l: usize, r: usize) -> (f32, f32) {
     let gx = (up[r] - up[l]) + 2.0 * (mid[r] - mid[l]) + (down[r] - down[l]);

@@ -328,13 +328,11 @@ pub fn generate(seed: u64, request: &SceneRequest) -> Generated {
     if request.round_decoys > 0 {
         let mut decoy_rng = Rng::derive(seed, 0xdec0);
         for _ in 0..request.round_decoys {
-            let x = gauge_x + decoy_rng.range(-1.6, 1.6);
-            let z = (height + decoy_rng.range(-0.9, 0.9)).max(0.1);
-            let y = mount_front_y - decoy_rng.range(0.002, 0.02);
+            let at = wall_spot(&mut decoy_rng, gauge_x, height, mount_front_y);
             if decoy_rng.chance(0.3) {
-                indicator_lamp(&mut decoy_rng, &mut objects, [x, y, z], &gauges);
+                indicator_lamp(&mut decoy_rng, &mut objects, at, &gauges);
             } else {
-                round_thing(&mut decoy_rng, &mut objects, [x, y, z], &gauges);
+                round_thing(&mut decoy_rng, &mut objects, at, &gauges);
             }
         }
     }
@@ -540,12 +538,9 @@ fn add_clutter(
     front_y: f64,
     gauges: &[PlacedGauge],
 ) {
-    let keep_clear = |x: f64, z: f64, r: f64| clear_of_gauges(gauges, x, z, r);
     let count = rng.below(14) + 4;
     for _ in 0..count {
-        let x = gx + rng.range(-1.6, 1.6);
-        let z = (gz + rng.range(-0.9, 0.9)).max(0.1);
-        let y = front_y - rng.range(0.002, 0.02);
+        let [x, y, z] = wall_spot(rng, gx, gz, front_y);
         match rng.below(7) {
             0 => {
                 // Pipe across the view, horizontal or vertical.
@@ -565,7 +560,7 @@ fn add_clutter(
             1 => {
                 // Label plate.
                 let (hu, hv) = (rng.range(0.03, 0.12), rng.range(0.012, 0.04));
-                if keep_clear(x, z, hu.max(hv)) {
+                if clear_of_gauges(gauges, x, z, hu.max(hv)) {
                     let plate = *rng.pick(&[
                         [0.85, 0.85, 0.8],
                         [0.9, 0.8, 0.2],
@@ -602,7 +597,7 @@ fn add_clutter(
                     rng.range(0.01, 0.04),
                     rng.range(0.02, 0.06),
                 );
-                if keep_clear(x, z, half.x.max(half.z)) {
+                if clear_of_gauges(gauges, x, z, half.x.max(half.z)) {
                     let color = *rng.pick(&[
                         [0.1, 0.1, 0.1],
                         [0.8, 0.8, 0.78],
@@ -660,7 +655,7 @@ fn add_clutter(
             _ => {
                 // Hazard tape or a warning sign.
                 let (hu, hv) = (rng.range(0.05, 0.2), rng.range(0.02, 0.08));
-                if keep_clear(x, z, hu.max(hv)) {
+                if clear_of_gauges(gauges, x, z, hu.max(hv)) {
                     objects.push(SceneObject {
                         shape: Shape::Rect {
                             center: Point3::new(x, y, z),
@@ -681,6 +676,14 @@ fn add_clutter(
             }
         }
     }
+}
+
+/// A random place on the wall around the gauge at `(gx, gz)`, just in front of `front_y`.
+fn wall_spot(rng: &mut Rng, gx: f64, gz: f64, front_y: f64) -> [f64; 3] {
+    let x = gx + rng.range(-1.6, 1.6);
+    let z = (gz + rng.range(-0.9, 0.9)).max(0.1);
+    let y = front_y - rng.range(0.002, 0.02);
+    [x, y, z]
 }
 
 /// Whether a round object of radius `r` at `(x, z)` on the wall leaves every gauge clear.

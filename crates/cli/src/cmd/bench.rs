@@ -12,6 +12,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
 use crate::args::BenchReadArgs;
+use crate::cmd::bench_labels::{
+    Crop, LabelConsistency, PointerMask, SAME_POINTER_IOU, label_consistency,
+};
 
 /// Accuracy of one cell of simulated conditions.
 #[derive(Debug, Serialize)]
@@ -38,6 +41,8 @@ struct RealDials {
     unread_share: f64,
     uncertain_share: f64,
     wrong_but_ok: usize,
+    /// How far the labels of crops showing the same pointer position disagree.
+    label_consistency: LabelConsistency,
 }
 
 /// A real psi-200 photo's reading.
@@ -343,19 +348,33 @@ fn real_dials(
         gaugebot_gauge::builtin("water-meter-dial")?,
         ReadOptions::default(),
     )?;
-    let rows: Vec<(String, f64)> = labels
+    let rows: Vec<(String, f64, String)> = labels
         .lines()
         .skip(1)
         .filter_map(|l| {
             let mut f = l.split(',');
-            Some((f.next()?.to_string(), f.next()?.parse().ok()?))
+            Some((
+                f.next()?.to_string(),
+                f.next()?.parse().ok()?,
+                f.next()?.to_string(),
+            ))
         })
         .collect();
     let bar = progress(rows.len() as u64, quiet);
     let (mut sum, mut within, mut unread, mut uncertain, mut wrong_ok, mut n) =
         (0.0, 0usize, 0usize, 0usize, 0usize, 0usize);
-    for (file, truth) in &rows {
-        let r = pool.install(|| reader.read_file(&dir.join("images").join(file)));
+    let mut crops = Vec::with_capacity(rows.len());
+    for (file, truth, dial_type) in &rows {
+        let path = dir.join("images").join(file);
+        let r = pool.install(|| reader.read_file(&path));
+        let image = gaugebot_read::decode::load_rgb(&path, &Default::default())
+            .with_context(|| format!("cannot decode {}", path.display()))?;
+        crops.push(Crop {
+            group: format!("{dial_type} {}x{}", image.width(), image.height()),
+            label: *truth,
+            reading: r.value,
+            mask: PointerMask::of(&image),
+        });
         match (r.status, r.value) {
             (Status::Unread, _) | (_, None) => unread += 1,
             (status, Some(v)) => {
@@ -384,6 +403,7 @@ fn real_dials(
         unread_share: unread as f64 / rows.len().max(1) as f64,
         uncertain_share: uncertain as f64 / rows.len().max(1) as f64,
         wrong_but_ok: wrong_ok,
+        label_consistency: label_consistency(&crops, SAME_POINTER_IOU),
     })
 }
 
@@ -466,6 +486,18 @@ fn print_report(r: &Report) {
             d.unread_share * 100.0,
             d.uncertain_share * 100.0,
             d.wrong_but_ok
+        );
+        let c = &d.label_consistency;
+        println!(
+            "  the labels' own spread: {} pairs of {} crops show the pointer in the same place (red-mask IoU >= {}); their labels differ by {:.3} on average (sd {:.3}, {:.1}% by 0.2 or more), the readings by {:.3} (sd {:.3})",
+            c.pairs,
+            c.crops,
+            c.mask_iou,
+            c.label_diff_mean,
+            c.label_diff_sd,
+            c.label_diff_0_2_share * 100.0,
+            c.reading_diff_mean,
+            c.reading_diff_sd
         );
     }
     for p in &r.real_psi {

@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod bench_detect;
+pub mod bench_labels;
 pub mod dataset;
 pub mod detect;
 pub mod gauges;

@@ -10,8 +10,8 @@
 //!
 //! The register tile runs in one of two kernels, chosen once at run time ([`Kernel::best`]):
 //! on a CPU with AVX2 and FMA (detected by `pulp`, which then runs the tile with those
-//! features enabled, so the same safe loops compile to 8-lane fused multiply-adds) a `4 x 16`
-//! tile; elsewhere two `4 x 8` half tiles in the build's baseline SIMD (SSE2 on x86-64).
+//! features enabled, so the same safe loops compile to 8-lane fused multiply-adds) a `6 x 16`
+//! tile; elsewhere two `6 x 8` half tiles in the build's baseline SIMD (SSE2 on x86-64).
 
 use std::cell::RefCell;
 
@@ -19,14 +19,18 @@ use rayon::prelude::*;
 
 use crate::arch::LEAKY_SLOPE;
 
-/// Rows of the register tile.
-pub(super) const MR: usize = 4;
+/// Rows of the register tile: six rows of two AVX vectors are twelve accumulators, with
+/// the panel row and a broadcast weight 15 of the 16 registers, and enough independent
+/// fused multiply-adds to hide their latency, which the eight of a 4-row tile did not
+/// (`RAYON_NUM_THREADS=1 gaugebot detect --input 640` on 180 wide frames: 5.5 -> 4.7 s of
+/// CPU time, decoding included).
+pub(super) const MR: usize = 6;
 /// Columns of a packed panel and of the wide register tile: two AVX vectors, so that
 /// `MR x NR` accumulators and a panel row fill the 16 vector registers without spilling.
 pub(super) const NR: usize = 16;
 /// Columns of the baseline kernel's half tile: two SSE vectors.
 const HALF: usize = NR / 2;
-/// Depth block: an `MR x KC` weight slab (4 KiB) and a `KC x NR` activation panel (8 or
+/// Depth block: an `MR x KC` weight slab (6 KiB) and a `KC x NR` activation panel (8 or
 /// 16 KiB) sit in L1 while a register tile accumulates.
 const KC: usize = 256;
 /// Columns of a tile: its packed columns of a depth block (`KC x NC` values, 256 KiB) stay in

@@ -71,6 +71,17 @@ impl Kernel {
         })
     }
 
+    /// Runs `f` with this kernel's instruction set enabled: loops inlined into `f` (with
+    /// no closure of their own) compile to 8-lane AVX2 where the CPU has it.
+    #[inline(always)]
+    pub(super) fn vectorize<R>(self, f: impl FnOnce() -> R) -> R {
+        match self {
+            Kernel::Baseline => f(),
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx2Fma(v3) => v3.vectorize(f),
+        }
+    }
+
     /// [`compute_tile`] with this kernel.
     #[allow(clippy::too_many_arguments)]
     fn run(

@@ -4,7 +4,7 @@
 
 use rayon::prelude::*;
 
-use super::gemm::leaky;
+use super::gemm::{Kernel, leaky};
 
 /// Parallel pieces wanted per layer: enough for two cores to balance when one is busy.
 const MIN_TASKS: usize = 16;
@@ -50,29 +50,45 @@ pub(super) fn depthwise3x3_leaky(
     }
     let bands = bands_per_plane(channels, h);
     let band_rows = h / bands;
+    let kernel = Kernel::best();
     out.par_chunks_mut(band_rows * w)
         .enumerate()
         .for_each(|(t, out_band)| {
             let ch = t / bands;
-            let y0 = (t % bands) * band_rows;
             let src = &input[ch * plane..(ch + 1) * plane];
-            let k = &layer.kernels[ch];
-            for (dy, orow) in out_band.chunks_exact_mut(w).enumerate() {
-                let y = y0 + dy;
-                orow.fill(layer.bias[ch]);
-                for ky in 0..3 {
-                    // Source row y + ky - 1; rows outside the map are zero padding.
-                    let Some(sy) = (y + ky).checked_sub(1).filter(|&sy| sy < h) else {
-                        continue;
-                    };
-                    let irow = &src[sy * w..(sy + 1) * w];
-                    add_row_taps(orow, irow, [k[ky * 3], k[ky * 3 + 1], k[ky * 3 + 2]]);
-                }
-                for v in orow.iter_mut() {
-                    *v = leaky(*v);
-                }
-            }
+            let (k, bias) = (&layer.kernels[ch], layer.bias[ch]);
+            let y0 = (t % bands) * band_rows;
+            kernel.vectorize(|| depthwise_band(src, h, w, k, bias, y0, out_band));
         });
+}
+
+/// Rows `y0..` of one channel's depthwise output, `out_band` a whole number of rows. Always
+/// inlined, so that it compiles with the features of the caller's context.
+#[inline(always)]
+fn depthwise_band(
+    src: &[f32],
+    h: usize,
+    w: usize,
+    k: &[f32; 9],
+    bias: f32,
+    y0: usize,
+    out_band: &mut [f32],
+) {
+    for (dy, orow) in out_band.chunks_exact_mut(w).enumerate() {
+        let y = y0 + dy;
+        orow.fill(bias);
+        for ky in 0..3 {
+            // Source row y + ky - 1; rows outside the map are zero padding.
+            let Some(sy) = (y + ky).checked_sub(1).filter(|&sy| sy < h) else {
+                continue;
+            };
+            let irow = &src[sy * w..(sy + 1) * w];
+            add_row_taps(orow, irow, [k[ky * 3], k[ky * 3 + 1], k[ky * 3 + 2]]);
+        }
+        for v in orow.iter_mut() {
+            *v = leaky(*v);
+        }
+    }
 }
 
 /// `orow[x] += k0 * irow[x - 1] + k1 * irow[x] + k2 * irow[x + 1]`, zero outside the row.

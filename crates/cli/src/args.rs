@@ -52,7 +52,7 @@ pub struct DetectArgs {
     pub annotate: Option<PathBuf>,
     /// Longer side of the network input for images larger than it, pixels (larger finds
     /// smaller gauges, slower).
-    #[arg(long, value_name = "PX", default_value_t = 512)]
+    #[arg(long, value_name = "PX", default_value_t = gaugebot_detect::DEFAULT_INPUT_LONG_SIDE_PX)]
     pub input: usize,
     /// Smaller images are enlarged to this longer side only, pixels.
     #[arg(long, value_name = "PX", default_value_t = 416)]
@@ -94,7 +94,7 @@ pub struct TrainDetectorArgs {
     /// Longer side of the frames at inference, pixels: crops are cut at this scale (with
     /// random rescaling around it), so gauges have the sizes the detector will meet
     /// (`gaugebot detect --input`; every stage of the committed weights used 416).
-    #[arg(long, value_name = "PX", default_value_t = 512)]
+    #[arg(long, value_name = "PX", default_value_t = gaugebot_detect::DEFAULT_INPUT_LONG_SIDE_PX)]
     pub inference_side: usize,
     /// Chance that a crop blows a large gauge up to fill it (close-ups, the servo's last
     /// zoomed-in steps).
@@ -187,7 +187,7 @@ pub struct BenchDetectArgs {
     #[arg(long)]
     pub no_baseline: bool,
     /// Longer side of the detector's input for images larger than it, pixels.
-    #[arg(long, value_name = "PX", default_value_t = 512)]
+    #[arg(long, value_name = "PX", default_value_t = gaugebot_detect::DEFAULT_INPUT_LONG_SIDE_PX)]
     pub input: usize,
     /// Smaller images are enlarged to this longer side only, pixels.
     #[arg(long, value_name = "PX", default_value_t = 416)]

@@ -15,6 +15,17 @@ use crate::weights::DetectorWeights;
 /// Network input sides the detector accepts, pixels.
 pub const INPUT_SIDE_RANGE_PX: std::ops::RangeInclusive<usize> = 32..=4096;
 
+/// The network input's default longer side, pixels: 576, not the paper's 416. A 768x432
+/// wide view then keeps three quarters of its resolution, and gauges of 16-40 px are found
+/// far more often. On the 400 simulated test frames (`gaugebot bench detect --input N`,
+/// committed weights), 416 -> 512 took the 16-40 px gauges from 73 to 81 % (earlier
+/// weights); 512 -> 576 -> 640 took them 77 -> 80 -> 87 %, the gauges found at score 0.5
+/// 91.2 -> 92.9 -> 94.9 %, slight occlusion 92.0 -> 96.6 -> 94.3 %, held-out designs 90.4
+/// -> 92.5 -> 95.2 %, false positives per frame 0.038 -> 0.038 -> 0.048 and TPR at FPR
+/// 0.005 86.7 -> 86.2 -> 82.2 %. 576 gains everywhere but the strictest rate (two gauges)
+/// at 1.3 times the time (median 9.5 -> 12.8 ms on two cores, 640: 14.7 ms, at the goal).
+pub const DEFAULT_INPUT_LONG_SIDE_PX: usize = 576;
+
 /// How to detect.
 #[derive(Debug, Clone)]
 pub struct DetectOptions {
@@ -29,11 +40,8 @@ pub struct DetectOptions {
     /// the 400 test frames, where the real close-ups' false boxes fell 0.024 -> 0.003).
     pub nms_iou: f32,
     /// Longer side of the network input for an image larger than it, pixels (the shorter
-    /// side is the frame's, scaled, rounded up to a multiple of 32). 512, not the paper's
-    /// 416: a 768x432 wide view then loses a third of its resolution instead of half, and
-    /// gauges of 16-40 px are found more often (`gaugebot bench detect`, 400 simulated
-    /// frames: 16-40 px 73 -> 81 %, TPR at FPR 0.005 77.7 -> 84.5 %), at 1.2 times the time
-    /// (median 9.8 -> 11.8 ms).
+    /// side is the frame's, scaled, rounded up to a multiple of 32); see
+    /// [`DEFAULT_INPUT_LONG_SIDE_PX`].
     pub input_long_side_px: usize,
     /// Longer side of the network input for an image smaller than it, pixels: a small image
     /// (a close-up crop) is enlarged to this only. Between the two, images keep their size.
@@ -57,7 +65,7 @@ impl Default for DetectOptions {
         Self {
             threshold: 0.5,
             nms_iou: 0.3,
-            input_long_side_px: 512,
+            input_long_side_px: DEFAULT_INPUT_LONG_SIDE_PX,
             min_input_long_side_px: 416,
             max_detections: 32,
             max_inside: 0.6,
@@ -192,8 +200,8 @@ mod tests {
     #[test]
     fn wide_views_shrink_to_the_input_and_small_crops_enlarge_only_to_the_floor() {
         let o = DetectOptions::default();
-        assert_eq!(o.input_long_side_for(768), 512);
-        assert_eq!(o.input_long_side_for(4000), 512);
+        assert_eq!(o.input_long_side_for(768), 576);
+        assert_eq!(o.input_long_side_for(4000), 576);
         assert_eq!(o.input_long_side_for(150), 416);
         assert_eq!(o.input_long_side_for(450), 450);
         let small = DetectOptions {
@@ -203,6 +211,6 @@ mod tests {
         assert_eq!(small.input_long_side_for(150), 320);
         assert_eq!(small.input_long_side_for(768), 320);
         let lb = Letterbox::fit(768, 432, o.input_long_side_for(768));
-        assert_eq!((lb.input_width, lb.input_height), (512, 288));
+        assert_eq!((lb.input_width, lb.input_height), (576, 352));
     }
 }

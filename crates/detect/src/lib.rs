@@ -33,5 +33,7 @@ pub mod letterbox;
 pub mod net;
 pub mod weights;
 
-pub use detector::{DetectOptions, Detection, Detector, INPUT_SIDE_RANGE_PX};
+pub use detector::{
+    DEFAULT_INPUT_LONG_SIDE_PX, DetectOptions, Detection, Detector, INPUT_SIDE_RANGE_PX,
+};
 pub use error::DetectError;

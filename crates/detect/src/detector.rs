@@ -23,7 +23,8 @@ pub const INPUT_SIDE_RANGE_PX: std::ops::RangeInclusive<usize> = 32..=4096;
 /// 91.2 -> 92.9 -> 94.9 %, slight occlusion 92.0 -> 96.6 -> 94.3 %, held-out designs 90.4
 /// -> 92.5 -> 95.2 %, false positives per frame 0.038 -> 0.038 -> 0.048 and TPR at FPR
 /// 0.005 86.7 -> 86.2 -> 82.2 %. 576 gains everywhere but the strictest rate (two gauges)
-/// at 1.3 times the time (median 9.5 -> 12.8 ms on two cores, 640: 14.7 ms, at the goal).
+/// at about 1.35 times the time (`gaugebot detect` on 60 wide frames, one binary, two
+/// cores: median 9.5 -> 12.8 ms; 640: 14.7 ms, at the 15 ms goal).
 pub const DEFAULT_INPUT_LONG_SIDE_PX: usize = 576;
 
 /// How to detect.

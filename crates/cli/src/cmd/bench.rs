@@ -489,15 +489,15 @@ fn print_report(r: &Report) {
         );
         let c = &d.label_consistency;
         println!(
-            "  the labels' own spread: {} pairs of {} crops show the pointer in the same place (red-mask IoU >= {}); their labels differ by {:.3} on average (sd {:.3}, {:.1}% by 0.2 or more), the readings by {:.3} (sd {:.3})",
+            "  the labels' own spread: {} pairs of {} crops show the pointer in the same place (red-mask IoU >= {}); their labels differ by {:.3} on average (RMS {:.3}, {:.1}% by 0.2 or more), the readings by {:.3} (RMS {:.3})",
             c.pairs,
             c.crops,
             c.mask_iou,
-            c.label_diff_mean,
-            c.label_diff_sd,
+            c.label_diff_mean_abs,
+            c.label_diff_rms,
             c.label_diff_0_2_share * 100.0,
-            c.reading_diff_mean,
-            c.reading_diff_sd
+            c.reading_diff_mean_abs,
+            c.reading_diff_rms
         );
     }
     for p in &r.real_psi {

@@ -71,14 +71,14 @@ pub struct LabelConsistency {
     pub pairs: usize,
     pub crops: usize,
     pub mask_iou: f64,
-    /// Mean and standard deviation of the pairs' label differences, dial units.
-    pub label_diff_mean: f64,
-    pub label_diff_sd: f64,
+    /// Mean absolute and root-mean-square difference of the pairs' labels, dial units.
+    pub label_diff_mean_abs: f64,
+    pub label_diff_rms: f64,
     /// Share of the pairs whose labels differ by 0.2 or more.
     pub label_diff_0_2_share: f64,
     /// The same for the readings, over the pairs where both crops were read.
-    pub reading_diff_mean: f64,
-    pub reading_diff_sd: f64,
+    pub reading_diff_mean_abs: f64,
+    pub reading_diff_rms: f64,
 }
 
 /// Difference on the dial, wrapping at 10.
@@ -86,13 +86,13 @@ fn dial_diff(a: f64, b: f64) -> f64 {
     (a - b + 5.0).rem_euclid(10.0) - 5.0
 }
 
-/// Mean of the absolute values and standard deviation of signed differences (which are
-/// symmetric by construction: the order within a pair is arbitrary).
+/// Mean absolute and root-mean-square value of differences. The RMS is about zero, not
+/// about the differences' mean: the order within a pair is arbitrary.
 fn spread(diffs: &[f64]) -> (f64, f64) {
     let n = diffs.len().max(1) as f64;
     let mean_abs = diffs.iter().map(|d| d.abs()).sum::<f64>() / n;
-    let sd = (diffs.iter().map(|d| d * d).sum::<f64>() / n).sqrt();
-    (mean_abs, sd)
+    let rms = (diffs.iter().map(|d| d * d).sum::<f64>() / n).sqrt();
+    (mean_abs, rms)
 }
 
 pub fn label_consistency(crops: &[Crop], min_iou: f64) -> LabelConsistency {
@@ -118,19 +118,19 @@ pub fn label_consistency(crops: &[Crop], min_iou: f64) -> LabelConsistency {
             }
         }
     }
-    let (label_diff_mean, label_diff_sd) = spread(&labels);
-    let (reading_diff_mean, reading_diff_sd) = spread(&readings);
+    let (label_diff_mean_abs, label_diff_rms) = spread(&labels);
+    let (reading_diff_mean_abs, reading_diff_rms) = spread(&readings);
     LabelConsistency {
         pairs: labels.len(),
         crops: used.iter().filter(|&&u| u).count(),
         mask_iou: min_iou,
-        label_diff_mean,
-        label_diff_sd,
+        label_diff_mean_abs,
+        label_diff_rms,
         // Labels are tenths: a difference of 0.2 may come out as 0.19999.
         label_diff_0_2_share: labels.iter().filter(|d| d.abs() > 0.2 - 1e-6).count() as f64
             / labels.len().max(1) as f64,
-        reading_diff_mean,
-        reading_diff_sd,
+        reading_diff_mean_abs,
+        reading_diff_rms,
     }
 }
 
@@ -183,8 +183,9 @@ mod tests {
         ];
         let c = label_consistency(&crops, SAME_POINTER_IOU);
         assert_eq!((c.pairs, c.crops), (1, 2));
-        assert!((c.label_diff_mean - 0.3).abs() < 1e-9, "{c:?}");
-        assert!((c.reading_diff_mean - 0.05).abs() < 1e-9, "{c:?}");
+        assert!((c.label_diff_mean_abs - 0.3).abs() < 1e-9, "{c:?}");
+        assert!((c.label_diff_rms - 0.3).abs() < 1e-9, "{c:?}");
+        assert!((c.reading_diff_mean_abs - 0.05).abs() < 1e-9, "{c:?}");
         assert_eq!(c.label_diff_0_2_share, 1.0);
     }
 }

@@ -238,6 +238,10 @@ pub struct BenchReadArgs {
     /// Folder of the real photos (default: this source tree's testdata/real).
     #[arg(long, value_name = "DIR")]
     pub data: Option<PathBuf>,
+    /// Write each unseen-design view into DIR with its spec (template taken away), the
+    /// truth and the reading, to look at what went wrong with `gaugebot read --spec`.
+    #[arg(long, value_name = "DIR")]
+    pub save_unseen: Option<PathBuf>,
     /// Hide progress bars.
     #[arg(long)]
     pub quiet: bool,

@@ -327,7 +327,7 @@ impl Reader {
         ev.dial_circle_px = Some([circle.center_px[0], circle.center_px[1], circle.radius_px]);
         let mut reasons: Vec<String> = Vec::new();
 
-        let map = match &self.template {
+        let mut map = match &self.template {
             Some(template) => {
                 ev.method = Some("template");
                 match rectify_by_template(
@@ -402,18 +402,36 @@ impl Reader {
             }
         };
         watch.restart();
-        ev.image_from_face_mm = Some(map.image_from_face_mm.to_rows());
-        let center_px = map.image_from_face_mm.apply([0.0, 0.0]);
 
         // Pointer.
         let spec = &self.spec;
         let p = &spec.pointer;
         let found = if wide_colour_pointer {
             self.find_pointer_blob(image, &map)
+        } else if self.template.is_none() || ev.method != Some("template") {
+            // Without the template's registration the pivot is the rim's (or the ring's)
+            // centre, which a deep bezel, a housing's edge or a steep view moves off the
+            // pointer's own; the hub, a small disc of known size, is where the pointer
+            // turns. Each hub candidate's pointer search is scored and the best kept.
+            let (found, pivot, has_hub) = self.find_pointer_band_about_hub(image, &gray, &map);
+            if let Some(pivot) = pivot {
+                map = map.with_pivot_at(pivot);
+                ev.hub_center_px = Some(pivot);
+            }
+            if found.is_ok() && !has_hub {
+                reasons.push(
+                    "no hub at the pivot the pointer was found about: the dial's centre may \
+                     be wrong"
+                        .into(),
+                );
+            }
+            found
         } else {
             self.find_pointer_band(image, &map)
         };
         watch.lap(&mut t, "pointer");
+        ev.image_from_face_mm = Some(map.image_from_face_mm.to_rows());
+        let center_px = map.image_from_face_mm.apply([0.0, 0.0]);
         let found = match found {
             Ok(f) => f,
             Err(reason) => return Reading::unread(unit, reason, t, ev),
@@ -682,12 +700,145 @@ impl Reader {
         })
     }
 
+    /// [`Self::find_pointer_band`] about the map's pivot and about each hub candidate near
+    /// it ([`hub_candidates`]); the candidate whose pointer covers the most of its length
+    /// wins, the map's own pivot on a tie. Returns the pointer and the hub taken, if any.
+    fn find_pointer_band_about_hub(
+        &self,
+        image: &RgbImage,
+        gray: &GrayF32,
+        map: &FaceToImage,
+    ) -> (Result<PointerFound, String>, Option<[f64; 2]>, bool) {
+        let p = &self.spec.pointer;
+        let hubs = hub_candidates(gray, map, p.hub_diameter_mm / 2.0, p.length_mm);
+        let score = |r: &Result<PointerFound, String>| r.as_ref().map_or(0.0, |f| f.score);
+        // A coloured pointer under tinted light (or a camera's white balance) can lose its
+        // hue; one that is also much lighter or darker than the face is then sought by its
+        // brightness.
+        let mut contrasts = vec![self.pointer_contrast];
+        if let Some(by_light) = self.luminance_fallback() {
+            contrasts.push(by_light);
+        }
+        // A pivot with the hub's disc at it beats one without; then the longer pointer.
+        // The pointer, the hub taken (`None`: the map's own pivot), whether a hub is there.
+        type Candidate = (Result<PointerFound, String>, Option<[f64; 2]>, bool);
+        let mut best: Candidate = (Err("pointer not found".to_string()), None, false);
+        let consider = |best: &mut Candidate,
+                        found: Result<PointerFound, String>,
+                        hub: Option<[f64; 2]>,
+                        m: &FaceToImage| {
+            let pivot = m.image_from_face_mm.apply([0.0, 0.0]);
+            let clear = pivot.is_some_and(|p| hubs.iter().any(|h| h.is_clear() && h.covers(p)));
+            let has_hub = found.is_ok() && (clear || self.hub_at(image, m));
+            let better = match (&best.0, has_hub, best.2) {
+                (Err(_), _, _) => found.is_ok() || hub.is_none(),
+                (Ok(_), true, false) => found.is_ok(),
+                (Ok(_), false, true) => false,
+                (Ok(_), _, _) => score(&found) > score(&best.0) + HUB_MARGIN,
+            };
+            if better {
+                *best = (found, hub, has_hub);
+            }
+        };
+        for contrast in contrasts {
+            consider(
+                &mut best,
+                self.find_pointer_band_by(image, map, contrast),
+                None,
+                map,
+            );
+            for hub in &hubs {
+                let m = (*map).with_pivot_at(hub.center_px);
+                let found = self.find_pointer_band_by(image, &m, contrast);
+                consider(&mut best, found, Some(hub.center_px), &m);
+            }
+            if best.0.is_ok() && best.2 {
+                break;
+            }
+        }
+        best
+    }
+
+    /// Whether the pivot of `map` sits on a disc of the hub's size that stands out from
+    /// the face as the spec's hub colour does (the pointer's colour when it names none):
+    /// a pointer turns about its hub, and a pivot put on the blade (a wrong rim) has none.
+    fn hub_at(&self, image: &RgbImage, map: &FaceToImage) -> bool {
+        let p = &self.spec.pointer;
+        let hub_color = p.hub_color.unwrap_or(p.color);
+        let contrast = PointerContrast::between(hub_color, self.spec.face.color);
+        let hub_r = p.hub_diameter_mm / 2.0;
+        let sample = |r_mm: f64, n: usize| -> Vec<[f32; 3]> {
+            (0..n)
+                .filter_map(|k| {
+                    let a = k as f64 / n as f64 * std::f64::consts::TAU;
+                    let q = map
+                        .image_from_face_mm
+                        .apply([r_mm * a.cos(), r_mm * a.sin()])?;
+                    crate::polar::bilinear_rgb(image, q)
+                })
+                .collect()
+        };
+        let mut inside = sample(0.0, 1);
+        inside.extend(sample(hub_r * 0.35, 6));
+        inside.extend(sample(hub_r * 0.65, 12));
+        let mut outside = sample(hub_r * 1.8, 24);
+        outside.extend(sample(hub_r * 2.4, 24));
+        if inside.len() < 10 || outside.len() < 24 {
+            return false;
+        }
+        let measure = |px: &[f32; 3]| match contrast {
+            PointerContrast::Chroma { direction } => {
+                crate::pointer::chroma_likeness(*px, direction)
+            }
+            _ => 0.299 * px[0] + 0.587 * px[1] + 0.114 * px[2],
+        };
+        let median = |v: &[[f32; 3]]| {
+            let mut m: Vec<f32> = v.iter().map(measure).collect();
+            m.sort_by(|a, b| a.total_cmp(b));
+            m[m.len() / 2]
+        };
+        let (i, o) = (median(&inside), median(&outside));
+        match contrast {
+            PointerContrast::Dark => i < o - HUB_CONTRAST,
+            PointerContrast::Light => i > o + HUB_CONTRAST,
+            PointerContrast::Chroma { .. } => i > o + 2.0 * HUB_CONTRAST,
+        }
+    }
+
+    /// For a chromatic pointer much lighter or darker than the face (a quarter of the grey
+    /// range), the luminance contrast that also tells it apart.
+    fn luminance_fallback(&self) -> Option<PointerContrast> {
+        if !matches!(self.pointer_contrast, PointerContrast::Chroma { .. }) {
+            return None;
+        }
+        let luma = |c: gaugebot_gauge::spec::Color| {
+            let [r, g, b] = c.0.map(|v| v as f64 / 255.0);
+            0.299 * r + 0.587 * g + 0.114 * b
+        };
+        let (pointer, face) = (luma(self.spec.pointer.color), luma(self.spec.face.color));
+        ((pointer - face).abs() >= 0.25).then_some(if pointer < face {
+            PointerContrast::Dark
+        } else {
+            PointerContrast::Light
+        })
+    }
+
     /// A needle or narrow pointer: the pivot-constrained Hough of its likeness, then the
     /// least-squares axis.
     fn find_pointer_band(
         &self,
         image: &RgbImage,
         map: &FaceToImage,
+    ) -> Result<PointerFound, String> {
+        self.find_pointer_band_by(image, map, self.pointer_contrast)
+    }
+
+    /// [`Self::find_pointer_band`] with the pointer told from the face by `contrast`.
+    fn find_pointer_band_by(
+        &self,
+        image: &RgbImage,
+        map: &FaceToImage,
+        contrast: PointerContrast,
     ) -> Result<PointerFound, String> {
         let spec = &self.spec;
         let p = &spec.pointer;
@@ -707,8 +858,8 @@ impl Reader {
         let mid = (r_in + r_out) / 2.0;
         let pointer_width_deg = (p.width_mm.max(0.3) / mid).to_degrees();
         let background_deg = (pointer_width_deg * 3.0 + (1.0 / mid).to_degrees() * 2.0).max(3.0);
-        let depth = depths(&polar, self.pointer_contrast, background_deg);
-        let like = likeness_from_depths(&depth, self.pointer_contrast);
+        let depth = depths(&polar, contrast, background_deg);
+        let like = likeness_from_depths(&depth, contrast);
         let scores = column_scores(&like, rows, columns, 0.3);
         let separation = ((pointer_width_deg * 4.0).max(6.0) / step).round() as usize;
         let candidates = peaks(&scores, separation, true, 2);
@@ -787,6 +938,82 @@ impl Reader {
         }
     }
 }
+
+/// How much more of its length a pointer found about a hub candidate must cover than the
+/// one found about the rim's centre for the hub to be taken.
+const HUB_MARGIN: f64 = 0.05;
+
+/// How much the hub's disc must stand out from the face around it: grey levels (0..1),
+/// twice as much chroma likeness for a coloured hub.
+const HUB_CONTRAST: f32 = 0.08;
+
+/// Hub candidates: small circles (the hub's radius, in the map's scale, within a factor of
+/// two either way) near the map's pivot, within a third of the pointer's length of it.
+fn hub_candidates(
+    gray: &GrayF32,
+    map: &FaceToImage,
+    hub_radius_mm: f64,
+    pointer_length_mm: f64,
+) -> Vec<HubCandidate> {
+    let Some(pivot) = map.image_from_face_mm.apply([0.0, 0.0]) else {
+        return Vec::new();
+    };
+    let m = map.image_from_face_mm.0;
+    let px_per_mm = (m[(0, 0)] * m[(1, 1)] - m[(0, 1)] * m[(1, 0)]).abs().sqrt();
+    let hub_px = hub_radius_mm * px_per_mm;
+    let reach = pointer_length_mm * px_per_mm / 3.0;
+    let options = crate::dial::CircleOptions {
+        min_radius_px: (hub_px * 0.5).max(2.0),
+        max_radius_px: hub_px * 2.0 + 2.0,
+        min_support: 0.6,
+        center_separation_px: (hub_px * 0.5).max(2.0),
+        max_centers: 16,
+        ..crate::dial::CircleOptions::default()
+    };
+    let half = reach + options.max_radius_px * 1.5;
+    let Some((region, [x0, y0])) = crate::filter::crop(
+        gray,
+        [pivot[0] - half, pivot[1] - half],
+        [pivot[0] + half, pivot[1] + half],
+    ) else {
+        return Vec::new();
+    };
+    find_circles(&region, &options, HUB_CANDIDATES)
+        .into_iter()
+        .map(|c| HubCandidate {
+            center_px: [c.center_px[0] + x0, c.center_px[1] + y0],
+            radius_px: c.radius_px,
+            support: c.support,
+        })
+        .filter(|c| (c.center_px[0] - pivot[0]).hypot(c.center_px[1] - pivot[1]) <= reach)
+        .collect()
+}
+
+/// A small circle that may be the pointer's hub.
+#[derive(Debug, Clone, Copy)]
+struct HubCandidate {
+    center_px: [f64; 2],
+    radius_px: f64,
+    /// Share of its circumference with edges ([`crate::dial::Circle::support`]).
+    support: f64,
+}
+
+impl HubCandidate {
+    /// A whole, clear circle: a hub whatever its colour (a chrome cap on a black needle).
+    fn is_clear(&self) -> bool {
+        self.support >= CLEAR_HUB_SUPPORT
+    }
+
+    fn covers(&self, p: [f64; 2]) -> bool {
+        (self.center_px[0] - p[0]).hypot(self.center_px[1] - p[1]) <= self.radius_px * 0.5
+    }
+}
+
+/// Support from which a hub candidate counts as a hub without its colour.
+const CLEAR_HUB_SUPPORT: f64 = 0.8;
+
+/// Hub candidates tried for a pointer read without a template.
+const HUB_CANDIDATES: usize = 8;
 
 /// The ellipse of the dial's rim near `circle`: edges along rays from its centre
 /// ([`rim_points`]), fitted, and kept only if it is near the circle in place, size and

@@ -60,6 +60,9 @@ pub struct Evidence {
     /// Centre of the printed ring of ticks and numerals, pixels, when the pivot was taken
     /// from it (dials read without a template).
     pub ring_center_px: Option<[f64; 2]>,
+    /// Centre of the pointer's hub, pixels, when the pointer was found turning about it
+    /// rather than about the rim's (or ring's) centre (dials read without a template).
+    pub hub_center_px: Option<[f64; 2]>,
     /// Template match score (zero-mean NCC) and scale, when a template was used.
     pub template_score: Option<f64>,
     /// Feature matches and RANSAC inliers of the homography, when one was estimated.
@@ -130,6 +133,9 @@ impl Reading {
             *c = [p[0], p[1], c[2] * k];
         }
         if let Some(c) = ev.ring_center_px.as_mut() {
+            point(c);
+        }
+        if let Some(c) = ev.hub_center_px.as_mut() {
             point(c);
         }
         if let Some(m) = ev.image_from_face_mm.as_mut() {

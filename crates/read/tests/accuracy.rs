@@ -256,3 +256,69 @@ fn a_small_dial_without_template_is_located_in_a_zoomed_view() {
     assert!(mae < 0.11, "{summary}");
     assert_eq!(wrong_ok, 0, "{summary}");
 }
+
+/// Random designs of two families, each read from its own spec with the template taken
+/// away (the path of a user's gauge that no template fits): light pointers on dark faces
+/// (5 of these 10 were unread before pointers were also sought by brightness and about
+/// their hubs) and thermometers (8 of 10 read before). Read or said unread, never wrong
+/// with `ok`. The views are those of `gaugebot bench read`'s unseen-designs cells.
+#[test]
+fn unseen_designs_without_template_are_read_or_said_unread() {
+    use gaugebot_gauge::spec::Template;
+    use gaugebot_sim::DesignFamily;
+    use gaugebot_sim::design::random_design;
+    for (family, min_read) in [(DesignFamily::DarkFace, 9), (DesignFamily::Thermometer, 9)] {
+        let f_idx = DesignFamily::ALL.iter().position(|f| *f == family).unwrap() as u64;
+        let mut t = Tally {
+            errors_div: Vec::new(),
+            unread: 0,
+            wrong_but_ok: 0,
+        };
+        for i in 0..10u64 {
+            let seed = 2026 ^ (8 << 40 | f_idx << 32 | i);
+            let mut rng = gaugebot_sim::rng::Rng::new(seed);
+            let mut spec = random_design(family, &mut rng, "gauge");
+            let request = SceneRequest {
+                gauge: GaugeChoice::Spec(Box::new(spec.clone())),
+                view: View::Zoomed,
+                occlusion: Some(Occlusion::None),
+                distance_m: Some(2.5),
+                ..SceneRequest::default()
+            };
+            let frame = render_frame(seed, &request, &RenderOptions::default()).unwrap();
+            let Some(truth) = frame.truth.gauges.first().map(|g| g.value) else {
+                continue;
+            };
+            spec.template = Template::None;
+            let division = spec.scale.minor_division;
+            let r = Reader::new(spec, ReadOptions::default())
+                .unwrap()
+                .read(&frame.image);
+            match (r.status, r.value) {
+                (Status::Unread, _) | (_, None) => t.unread += 1,
+                (status, Some(v)) => {
+                    let e = (v - truth).abs() / division;
+                    if status == Status::Ok && e > 1.0 {
+                        t.wrong_but_ok += 1;
+                    }
+                    t.errors_div.push(e);
+                }
+            }
+        }
+        eprintln!(
+            "{}: {} read, {} unread, mean error {:.3} divisions",
+            family.name(),
+            t.errors_div.len(),
+            t.unread,
+            mean(&t.errors_div)
+        );
+        assert_eq!(t.wrong_but_ok, 0, "{}", family.name());
+        assert!(
+            t.errors_div.len() >= min_read,
+            "{}: {} read",
+            family.name(),
+            t.errors_div.len()
+        );
+        assert!(mean(&t.errors_div) < 0.6, "{}", family.name());
+    }
+}

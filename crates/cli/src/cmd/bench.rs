@@ -4,9 +4,13 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
+use gaugebot_gauge::GaugeSpec;
+use gaugebot_gauge::spec::Template;
 use gaugebot_read::{ReadOptions, Reader, Reading, Status};
+use gaugebot_sim::design::random_design;
 use gaugebot_sim::{
-    GaugeChoice, LightingScene, Occlusion, RenderOptions, SceneRequest, View, render_frame,
+    DesignFamily, GENERIC_GAUGE_TYPE, GaugeChoice, LightingScene, Occlusion, RenderOptions,
+    SceneRequest, View, render_frame,
 };
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
@@ -77,13 +81,25 @@ struct Report {
     timings_water_meter: Vec<StageTime>,
     /// Median times over the real dial crops (92-215 px, a different and smaller task).
     timings_real_dials: Vec<StageTime>,
+    /// Median times over the random designs read without a template.
+    timings_unseen: Vec<StageTime>,
 }
 
 /// The water-meter sub-dial, read without a template.
 const WATER_METER: &str = "water-meter-dial";
 
-/// The gauges of the simulated cells: the paper's types and the water-meter sub-dial.
-pub const BENCH_TYPES: [&str; 4] = ["paper-type1", "paper-type2", "paper-type3", WATER_METER];
+/// Random designs of every family, each read from its spec with the template taken away.
+const UNSEEN_DESIGNS: &str = "unseen-designs";
+
+/// The gauges of the simulated cells: the paper's types, the water-meter sub-dial and the
+/// random designs read without a template.
+pub const BENCH_TYPES: [&str; 5] = [
+    "paper-type1",
+    "paper-type2",
+    "paper-type3",
+    WATER_METER,
+    UNSEEN_DESIGNS,
+];
 
 /// The built-in types of the seed paper, whose conditions the benchmark simulates.
 pub const PAPER_TYPES: [&str; 3] = ["paper-type1", "paper-type2", "paper-type3"];
@@ -99,6 +115,7 @@ pub fn read(args: &BenchReadArgs) -> anyhow::Result<()> {
     let mut sim_timings: Vec<Reading> = Vec::new();
     let mut dial_timings: Vec<Reading> = Vec::new();
     let mut water_meter_timings: Vec<Reading> = Vec::new();
+    let mut unseen_timings: Vec<Reading> = Vec::new();
     let mut report = Report {
         sim: Vec::new(),
         real_dials: None,
@@ -106,6 +123,7 @@ pub fn read(args: &BenchReadArgs) -> anyhow::Result<()> {
         timings: Vec::new(),
         timings_water_meter: Vec::new(),
         timings_real_dials: Vec::new(),
+        timings_unseen: Vec::new(),
     };
     if !args.real_only {
         // Seeds follow each type's place among all three, so a cell's views are the same
@@ -122,9 +140,15 @@ pub fn read(args: &BenchReadArgs) -> anyhow::Result<()> {
         for h in [1.1, 1.5] {
             cells.push((format!("indoor {h} m"), Some(LightingScene::Indoor), h));
         }
+        let wanted = |name: &str| args.gauges.is_empty() || args.gauges.iter().any(|g| g == name);
+        let families = if wanted(UNSEEN_DESIGNS) {
+            DesignFamily::ALL.len()
+        } else {
+            0
+        };
         // Each view counts twice on the bar: once rendered, once read; the water-meter
-        // sub-dial's views come last.
-        let total = 2 * (types.len() * cells.len() + 1) * args.count;
+        // sub-dial's views and the unseen designs come last.
+        let total = 2 * (types.len() * cells.len() + 1 + families) * args.count;
         let bar = progress(total as u64, args.quiet);
         for &(t_idx, name) in &types {
             let spec = gaugebot_gauge::builtin(name)?;
@@ -157,7 +181,7 @@ pub fn read(args: &BenchReadArgs) -> anyhow::Result<()> {
                 report.sim.push(cell);
             }
         }
-        if args.gauges.is_empty() || args.gauges.iter().any(|g| g == WATER_METER) {
+        if wanted(WATER_METER) {
             // A dial without a template in PTZ zoomed views: at the distances and angles
             // the dataset draws (the dial filling a third of the frame, up to steep views),
             // located in the frame before it is read.
@@ -196,6 +220,13 @@ pub fn read(args: &BenchReadArgs) -> anyhow::Result<()> {
                 &mut water_meter_timings,
             );
             report.sim.push(cell);
+        }
+        if wanted(UNSEEN_DESIGNS) {
+            for (f_idx, family) in DesignFamily::ALL.into_iter().enumerate() {
+                let cell =
+                    unseen_design_cell(family, f_idx, args, &pool, &bar, &mut unseen_timings)?;
+                report.sim.push(cell);
+            }
         }
         bar.finish_and_clear();
     }
@@ -241,11 +272,90 @@ pub fn read(args: &BenchReadArgs) -> anyhow::Result<()> {
     report.timings = median_timings(&sim_timings);
     report.timings_water_meter = median_timings(&water_meter_timings);
     report.timings_real_dials = median_timings(&dial_timings);
+    report.timings_unseen = median_timings(&unseen_timings);
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         print_report(&report);
     }
+    Ok(())
+}
+
+/// One family's random designs, each read from its own spec with `kind = "none"`: the path
+/// a user's gauge of a design never drawn takes (the rim's ellipse, the pivot, the pointer,
+/// the spec's scale). Zoomed views at 2.5 m, every lighting scene and height the paper
+/// conditions draw from; one design per view, so the cell spans the family.
+fn unseen_design_cell(
+    family: DesignFamily,
+    f_idx: usize,
+    args: &BenchReadArgs,
+    pool: &rayon::ThreadPool,
+    bar: &ProgressBar,
+    timings: &mut Vec<Reading>,
+) -> anyhow::Result<SimCell> {
+    let mut views = Vec::with_capacity(args.count);
+    for i in 0..args.count {
+        let seed = args.seed ^ (8 << 40 | (f_idx as u64) << 32 | i as u64);
+        let mut rng = gaugebot_sim::rng::Rng::new(seed);
+        let mut spec = random_design(family, &mut rng, GENERIC_GAUGE_TYPE);
+        let request = SceneRequest {
+            gauge: GaugeChoice::Spec(Box::new(spec.clone())),
+            occlusion: Some(Occlusion::None),
+            view: View::Zoomed,
+            distance_m: Some(2.5),
+            ..SceneRequest::default()
+        };
+        let frame = render_frame(seed, &request, &RenderOptions::default())?;
+        bar.inc(1);
+        spec.template = Template::None;
+        let reader = Reader::new(spec, ReadOptions::default())?;
+        views.push((reader, frame));
+    }
+    let views: Vec<_> = views
+        .into_iter()
+        .filter(|(_, f)| !f.truth.gauges.is_empty())
+        .collect();
+    let mut cell = CellScore::default();
+    for (i, (reader, frame)) in views.iter().enumerate() {
+        let reading = pool.install(|| reader.read(&frame.image));
+        if let Some(dir) = &args.save_unseen {
+            save_unseen_view(dir, family, i, reader.spec(), frame, &reading)?;
+        }
+        cell.add(
+            reader.spec(),
+            &reading,
+            frame.truth.gauges.first().map(|g| g.value),
+        );
+        timings.push(reading);
+        bar.inc(1);
+    }
+    Ok(cell.summary(UNSEEN_DESIGNS, family.name(), views.len()))
+}
+
+/// Writes an unseen design's view (`FAMILY-NNN.png`), its spec without the template
+/// (`.toml`, to read the view again with `gaugebot read --spec`) and the truth beside the
+/// reading (`.json`).
+fn save_unseen_view(
+    dir: &Path,
+    family: DesignFamily,
+    i: usize,
+    spec: &GaugeSpec,
+    frame: &gaugebot_sim::Frame,
+    reading: &Reading,
+) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let stem = dir.join(format!("{}-{i:03}", family.name()));
+    let path = |ext: &str| stem.with_extension(ext);
+    frame
+        .image
+        .save(path("png"))
+        .with_context(|| format!("cannot write {}", path("png").display()))?;
+    std::fs::write(path("toml"), spec.to_toml_string())?;
+    let record = serde_json::json!({
+        "truth": frame.truth.gauges.first().map(|g| g.value),
+        "reading": reading,
+    });
+    std::fs::write(path("json"), serde_json::to_string_pretty(&record)?)?;
     Ok(())
 }
 
@@ -260,14 +370,36 @@ fn read_cell(
     bar: &ProgressBar,
     timings: &mut Vec<Reading>,
 ) -> SimCell {
-    let spec = reader.spec();
-    let (mut errs, mut calibrated) = (Vec::new(), 0usize);
-    let (mut unread, mut uncertain, mut wrong_ok) = (0, 0, 0);
+    let mut cell = CellScore::default();
     for frame in frames {
-        let truth = frame.truth.gauges.first().map(|g| g.value);
         let reading = pool.install(|| reader.read(&frame.image));
+        cell.add(
+            reader.spec(),
+            &reading,
+            frame.truth.gauges.first().map(|g| g.value),
+        );
+        timings.push(reading);
+        bar.inc(1);
+    }
+    cell.summary(gauge, label, frames.len())
+}
+
+/// A cell's readings scored against the truth as they come.
+#[derive(Default)]
+struct CellScore {
+    /// Errors of the read values, minor divisions.
+    errs: Vec<f64>,
+    /// Read values within two of their standard deviations.
+    calibrated: usize,
+    unread: usize,
+    uncertain: usize,
+    wrong_ok: usize,
+}
+
+impl CellScore {
+    fn add(&mut self, spec: &GaugeSpec, reading: &Reading, truth: Option<f64>) {
         match (reading.status, reading.value, truth) {
-            (Status::Unread, _, _) | (_, None, _) => unread += 1,
+            (Status::Unread, _, _) | (_, None, _) | (_, _, None) => self.unread += 1,
             (status, Some(v), Some(t)) => {
                 let mut d = (v - t).abs();
                 if spec.scale.wraps {
@@ -275,33 +407,33 @@ fn read_cell(
                     d = d.rem_euclid(span).min(span - d.rem_euclid(span));
                 }
                 let e = d / spec.scale.minor_division;
-                errs.push(e);
+                self.errs.push(e);
                 if d <= 2.0 * reading.uncertainty.unwrap_or(0.0) {
-                    calibrated += 1;
+                    self.calibrated += 1;
                 }
                 if status == Status::Uncertain {
-                    uncertain += 1;
+                    self.uncertain += 1;
                 } else if e > 1.0 {
-                    wrong_ok += 1;
+                    self.wrong_ok += 1;
                 }
             }
-            (_, _, None) => unread += 1,
         }
-        timings.push(reading);
-        bar.inc(1);
     }
-    let within_2_sigma = calibrated as f64 / errs.len().max(1) as f64;
-    let mut cell = summarise(
-        gauge,
-        label,
-        frames.len(),
-        errs,
-        unread,
-        uncertain,
-        wrong_ok,
-    );
-    cell.within_2_sigma = within_2_sigma;
-    cell
+
+    fn summary(self, gauge: &str, label: &str, images: usize) -> SimCell {
+        let within_2_sigma = self.calibrated as f64 / self.errs.len().max(1) as f64;
+        let mut cell = summarise(
+            gauge,
+            label,
+            images,
+            self.errs,
+            self.unread,
+            self.uncertain,
+            self.wrong_ok,
+        );
+        cell.within_2_sigma = within_2_sigma;
+        cell
+    }
 }
 
 fn summarise(
@@ -445,7 +577,7 @@ fn median_timings(readings: &[Reading]) -> Vec<StageTime> {
 fn print_report(r: &Report) {
     if !r.sim.is_empty() {
         println!(
-            "Simulated zoomed views, the paper types at 2.5 m (errors in minor divisions; 'wrong ok' = error > 1 division with status ok)"
+            "Simulated zoomed views: the paper types at 2.5 m, the water-meter sub-dial at any distance, random designs of each family at 2.5 m read without a template (unseen-designs)\n(errors in minor divisions; 'wrong ok' = error > 1 division with status ok)"
         );
         println!(
             "{:<16} {:<22} {:>6} {:>8} {:>8} {:>8} {:>8} {:>10} {:>9} {:>8}",
@@ -516,10 +648,11 @@ fn print_report(r: &Report) {
     }
     println!();
     println!("Median time per stage, one core:");
-    let columns: [(&str, &[StageTime]); 3] = [
+    let columns: [(&str, &[StageTime]); 4] = [
         ("zoomed views", &r.timings),
         ("water-meter views", &r.timings_water_meter),
         ("real dial crops", &r.timings_real_dials),
+        ("unseen designs", &r.timings_unseen),
     ];
     let columns: Vec<_> = columns.into_iter().filter(|c| !c.1.is_empty()).collect();
     // Every column's stages in the order they ran, the total last.

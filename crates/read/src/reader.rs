@@ -413,19 +413,26 @@ impl Reader {
             // centre, which a deep bezel, a housing's edge or a steep view moves off the
             // pointer's own; the hub, a small disc of known size, is where the pointer
             // turns. Each hub candidate's pointer search is scored and the best kept.
-            let (found, pivot, has_hub) = self.find_pointer_band_about_hub(image, &gray, &map);
-            if let Some(pivot) = pivot {
+            let choice = self.find_pointer_band_about_hub(image, &gray, &map);
+            if let Some(pivot) = choice.hub {
                 map = map.with_pivot_at(pivot);
                 ev.hub_center_px = Some(pivot);
             }
-            if found.is_ok() && !has_hub {
+            if choice.found.is_ok() && !choice.has_hub {
                 reasons.push(
                     "no hub at the pivot the pointer was found about: the dial's centre may \
                      be wrong"
                         .into(),
                 );
             }
-            found
+            if choice.found.is_ok() && choice.far {
+                reasons.push(
+                    "the pointer turns about a hub far from the rim's centre: the rim found \
+                     may not be the dial's"
+                        .into(),
+                );
+            }
+            choice.found
         } else {
             self.find_pointer_band(image, &map)
         };
@@ -701,16 +708,26 @@ impl Reader {
     }
 
     /// [`Self::find_pointer_band`] about the map's pivot and about each hub candidate near
-    /// it ([`hub_candidates`]); the candidate whose pointer covers the most of its length
-    /// wins, the map's own pivot on a tie. Returns the pointer and the hub taken, if any.
+    /// it ([`hub_candidates`]): a pivot with the hub's disc at it beats one without, then
+    /// the pointer that covers more of its length, the map's own pivot on a tie. Hubs
+    /// farther than a third of the pointer's length are tried only when no pointer with a
+    /// hub turned up nearer, and only one with a hub at it is taken from there.
     fn find_pointer_band_about_hub(
         &self,
         image: &RgbImage,
         gray: &GrayF32,
         map: &FaceToImage,
-    ) -> (Result<PointerFound, String>, Option<[f64; 2]>, bool) {
+    ) -> PivotChoice {
         let p = &self.spec.pointer;
-        let hubs = hub_candidates(gray, map, p.hub_diameter_mm / 2.0, p.length_mm);
+        let near_mm = p.length_mm / 3.0;
+        let reach_mm = near_mm.max(self.spec.dial_diameter_mm / 2.0 * HUB_REACH);
+        let hubs = hub_candidates(gray, map, p.hub_diameter_mm / 2.0, reach_mm);
+        let m = map.image_from_face_mm.0;
+        let px_per_mm = (m[(0, 0)] * m[(1, 1)] - m[(0, 1)] * m[(1, 0)]).abs().sqrt();
+        let centre = map.image_from_face_mm.apply([0.0, 0.0]).unwrap_or([0.0, 0.0]);
+        let is_far = |h: &HubCandidate| {
+            (h.center_px[0] - centre[0]).hypot(h.center_px[1] - centre[1]) > near_mm * px_per_mm
+        };
         let score = |r: &Result<PointerFound, String>| r.as_ref().map_or(0.0, |f| f.score);
         // A coloured pointer under tinted light (or a camera's white balance) can lose its
         // hue; one that is also much lighter or darker than the face is then sought by its
@@ -719,41 +736,56 @@ impl Reader {
         if let Some(by_light) = self.luminance_fallback() {
             contrasts.push(by_light);
         }
-        // A pivot with the hub's disc at it beats one without; then the longer pointer.
-        // The pointer, the hub taken (`None`: the map's own pivot), whether a hub is there.
-        type Candidate = (Result<PointerFound, String>, Option<[f64; 2]>, bool);
-        let mut best: Candidate = (Err("pointer not found".to_string()), None, false);
-        let consider = |best: &mut Candidate,
+        let mut best = PivotChoice {
+            found: Err("pointer not found".to_string()),
+            hub: None,
+            has_hub: false,
+            far: false,
+        };
+        let consider = |best: &mut PivotChoice,
                         found: Result<PointerFound, String>,
-                        hub: Option<[f64; 2]>,
-                        m: &FaceToImage| {
+                        hub: Option<&HubCandidate>| {
+            let m = match hub {
+                Some(h) => (*map).with_pivot_at(h.center_px),
+                None => *map,
+            };
             let pivot = m.image_from_face_mm.apply([0.0, 0.0]);
             let clear = pivot.is_some_and(|p| hubs.iter().any(|h| h.is_clear() && h.covers(p)));
-            let has_hub = found.is_ok() && (clear || self.hub_at(image, m));
-            let better = match (&best.0, has_hub, best.2) {
+            let has_hub = found.is_ok() && (clear || self.hub_at(image, &m));
+            let far = hub.is_some_and(is_far);
+            let better = match (&best.found, has_hub, best.has_hub) {
+                _ if far && !has_hub => false,
                 (Err(_), _, _) => found.is_ok() || hub.is_none(),
                 (Ok(_), true, false) => found.is_ok(),
                 (Ok(_), false, true) => false,
-                (Ok(_), _, _) => score(&found) > score(&best.0) + HUB_MARGIN,
+                (Ok(_), _, _) => score(&found) > score(&best.found) + HUB_MARGIN,
             };
             if better {
-                *best = (found, hub, has_hub);
+                *best = PivotChoice {
+                    found,
+                    hub: hub.map(|h| h.center_px),
+                    has_hub,
+                    far,
+                };
             }
         };
-        for contrast in contrasts {
-            consider(
-                &mut best,
-                self.find_pointer_band_by(image, map, contrast),
-                None,
-                map,
-            );
-            for hub in &hubs {
-                let m = (*map).with_pivot_at(hub.center_px);
-                let found = self.find_pointer_band_by(image, &m, contrast);
-                consider(&mut best, found, Some(hub.center_px), &m);
-            }
-            if best.0.is_ok() && best.2 {
-                break;
+        for far in [false, true] {
+            for &contrast in &contrasts {
+                if !far {
+                    let found = self.find_pointer_band_by(image, map, contrast);
+                    consider(&mut best, found, None);
+                }
+                for hub in hubs.iter().filter(|h| is_far(h) == far) {
+                    let found = self.find_pointer_band_by(
+                        image,
+                        &(*map).with_pivot_at(hub.center_px),
+                        contrast,
+                    );
+                    consider(&mut best, found, Some(hub));
+                }
+                if best.found.is_ok() && best.has_hub {
+                    return best;
+                }
             }
         }
         best
@@ -948,12 +980,12 @@ const HUB_MARGIN: f64 = 0.05;
 const HUB_CONTRAST: f32 = 0.08;
 
 /// Hub candidates: small circles (the hub's radius, in the map's scale, within a factor of
-/// two either way) near the map's pivot, within a third of the pointer's length of it.
+/// two either way) near the map's pivot, within `reach_mm` of it.
 fn hub_candidates(
     gray: &GrayF32,
     map: &FaceToImage,
     hub_radius_mm: f64,
-    pointer_length_mm: f64,
+    reach_mm: f64,
 ) -> Vec<HubCandidate> {
     let Some(pivot) = map.image_from_face_mm.apply([0.0, 0.0]) else {
         return Vec::new();
@@ -961,7 +993,7 @@ fn hub_candidates(
     let m = map.image_from_face_mm.0;
     let px_per_mm = (m[(0, 0)] * m[(1, 1)] - m[(0, 1)] * m[(1, 0)]).abs().sqrt();
     let hub_px = hub_radius_mm * px_per_mm;
-    let reach = pointer_length_mm * px_per_mm / 3.0;
+    let reach = reach_mm * px_per_mm;
     let options = crate::dial::CircleOptions {
         min_radius_px: (hub_px * 0.5).max(2.0),
         max_radius_px: hub_px * 2.0 + 2.0,
@@ -989,6 +1021,17 @@ fn hub_candidates(
         .collect()
 }
 
+/// The pointer found about the best of the pivots tried.
+struct PivotChoice {
+    found: Result<PointerFound, String>,
+    /// The hub candidate taken as the pivot; `None`: the map's own pivot.
+    hub: Option<[f64; 2]>,
+    /// Whether a hub is at the pivot taken.
+    has_hub: bool,
+    /// Whether that hub is farther from the rim's centre than a third of the pointer.
+    far: bool,
+}
+
 /// A small circle that may be the pointer's hub.
 #[derive(Debug, Clone, Copy)]
 struct HubCandidate {
@@ -1011,6 +1054,10 @@ impl HubCandidate {
 
 /// Support from which a hub candidate counts as a hub without its colour.
 const CLEAR_HUB_SUPPORT: f64 = 0.8;
+
+/// Share of the dial's radius around the rim's centre where hubs are sought (a deep bezel
+/// or a housing's shadow can put the circle found that far off the face's).
+const HUB_REACH: f64 = 0.45;
 
 /// Hub candidates tried for a pointer read without a template.
 const HUB_CANDIDATES: usize = 8;

@@ -121,6 +121,10 @@ const MAX_RING_RIM_APART: f64 = 0.15;
 /// 0.04 / 0.06 / 0.1).
 const THIN_PRINT_SHARE: f64 = 0.06;
 
+/// Room beyond the ring search's samples for the blur of its coarse grid (three of its
+/// largest standard deviations, 6 px) and the bilinear neighbours.
+const RING_BLUR_ROOM_PX: f64 = 24.0;
+
 impl Reader {
     /// A reader for `spec`. Drawn and photo templates are prepared here.
     pub fn new(spec: GaugeSpec, options: ReadOptions) -> Result<Reader, ReadError> {
@@ -590,26 +594,51 @@ impl Reader {
         circle: &crate::dial::Circle,
         map: &FaceToImage,
     ) -> Option<crate::ring::RingCentre> {
+        let short = image.width().min(image.height()) as f64;
+        let search_radius_px = short * 0.15;
+        let max_radius_px =
+            crate::ring::RingSearch::for_dial(circle.radius_px, search_radius_px).max_radius_px;
+        // Only the part of the view the search can sample, with room for the closing's
+        // window and the coarse grid's blur, is filtered: the same values there as over
+        // the whole view, at a fraction of the cost when the dial is small in it.
+        let margin = search_radius_px
+            + max_radius_px
+            + circle.radius_px * THIN_PRINT_SHARE
+            + RING_BLUR_ROOM_PX;
+        let c = circle.center_px;
+        let (gray, [x0, y0]) = crate::filter::crop(
+            gray,
+            [c[0] - margin, c[1] - margin],
+            [c[0] + margin, c[1] + margin],
+        )?;
+        // The rings are ellipses of the rim's shape when the dial is seen at an angle.
+        let m = map.image_from_face_mm.0;
+        let search = crate::ring::RingSearch::for_dial(circle.radius_px, search_radius_px)
+            .with_ellipse([[m[(0, 0)], m[(0, 1)]], [m[(1, 0)], m[(1, 1)]]]);
         let half = ((circle.radius_px * THIN_PRINT_SHARE).round() as usize).max(1);
-        let dark = crate::ring::thin_print_darkness(gray, half);
+        let dark = crate::ring::thin_print_darkness(&gray, half);
         let weight = match self.pointer_contrast {
             PointerContrast::Chroma { direction } => Some(crate::gray::GrayF32::from_fn(
-                image.width(),
-                image.height(),
+                gray.width(),
+                gray.height(),
                 |x, y| {
-                    let p = image.get_pixel(x, y).0.map(|v| v as f32 / 255.0);
+                    let p = image
+                        .get_pixel(x + x0 as u32, y + y0 as u32)
+                        .0
+                        .map(|v| v as f32 / 255.0);
                     let like = crate::pointer::chroma_likeness(p, direction);
                     image::Luma([if like < 0.2 { 1.0 } else { 0.0 }])
                 },
             )),
             _ => None,
         };
-        let short = image.width().min(image.height()) as f64;
-        // The rings are ellipses of the rim's shape when the dial is seen at an angle.
-        let m = map.image_from_face_mm.0;
-        let search = crate::ring::RingSearch::for_dial(circle.radius_px, short * 0.15)
-            .with_ellipse([[m[(0, 0)], m[(0, 1)]], [m[(1, 0)], m[(1, 1)]]]);
-        crate::ring::print_ring_centre(&dark, weight.as_ref(), circle.center_px, &search)
+        let guess = [c[0] - x0, c[1] - y0];
+        crate::ring::print_ring_centre(&dark, weight.as_ref(), guess, &search).map(|r| {
+            crate::ring::RingCentre {
+                center_px: [r.center_px[0] + x0, r.center_px[1] + y0],
+                ..r
+            }
+        })
     }
 
     /// The pointer's share of the dial's area (hub and blade, the blade as a wedge) and
@@ -724,7 +753,10 @@ impl Reader {
         let hubs = hub_candidates(gray, map, p.hub_diameter_mm / 2.0, reach_mm);
         let m = map.image_from_face_mm.0;
         let px_per_mm = (m[(0, 0)] * m[(1, 1)] - m[(0, 1)] * m[(1, 0)]).abs().sqrt();
-        let centre = map.image_from_face_mm.apply([0.0, 0.0]).unwrap_or([0.0, 0.0]);
+        let centre = map
+            .image_from_face_mm
+            .apply([0.0, 0.0])
+            .unwrap_or([0.0, 0.0]);
         let is_far = |h: &HubCandidate| {
             (h.center_px[0] - centre[0]).hypot(h.center_px[1] - centre[1]) > near_mm * px_per_mm
         };

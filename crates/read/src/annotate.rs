@@ -110,10 +110,29 @@ pub fn annotate(image: &RgbImage, spec: &GaugeSpec, reading: &Reading) -> RgbIma
             },
         ),
     };
-    let label: String = label.chars().filter(|c| c.is_ascii()).take(70).collect();
+    // The value first, then why it is not ok, wrapped to the image's width.
+    let mut text = label;
+    if reading.status == Status::Uncertain
+        && let Some(reason) = &reading.reason
+    {
+        text = format!("{text}: {reason}");
+    }
+    let text: String = text.chars().filter(|c| c.is_ascii()).collect();
     let cap = (h as f64 / 24.0).clamp(8.0, 40.0);
-    let x_center = (label.len() as f64 * cap * 0.42 + cap * 0.5).min(w as f64 / 2.0);
-    if let Some(path) = text_path(FontFamily::SansBold, &label, [x_center, cap * 1.2], cap) {
+    // Bold capitals and digits run about 0.84 of the cap height apart.
+    let per_line = (((w as f64 - cap) / (cap * 0.84)).floor() as usize).max(8);
+    let lines: Vec<String> = wrap_words(&text, per_line)
+        .into_iter()
+        .take(MAX_LABEL_LINES)
+        .collect();
+    // One centre for every line, so that they stand as a block from the left edge.
+    let longest = lines.iter().map(|l| l.len()).max().unwrap_or(0);
+    let x_center = (longest as f64 * cap * 0.42 + cap * 0.5).min(w as f64 / 2.0);
+    for (i, line) in lines.iter().enumerate() {
+        let y = cap * 1.2 + i as f64 * cap * 1.5;
+        let Some(path) = text_path(FontFamily::SansBold, line, [x_center, y], cap) else {
+            continue;
+        };
         let mut shadow = Paint::default();
         shadow.set_color(Color::from_rgba8(0, 0, 0, 200));
         shadow.anti_alias = true;
@@ -134,6 +153,30 @@ pub fn annotate(image: &RgbImage, spec: &GaugeSpec, reading: &Reading) -> RgbIma
         );
     }
     to_rgb(&pixmap)
+}
+
+/// Lines of the label drawn at most; a longer reason is cut.
+const MAX_LABEL_LINES: usize = 4;
+
+/// `text` in lines of at most `width` characters, broken between words (a longer word
+/// alone on its line, cut).
+fn wrap_words(text: &str, width: usize) -> Vec<String> {
+    let mut lines: Vec<String> = Vec::new();
+    let mut line = String::new();
+    for word in text.split_whitespace() {
+        let word: String = word.chars().take(width).collect();
+        if !line.is_empty() && line.len() + 1 + word.len() > width {
+            lines.push(std::mem::take(&mut line));
+        }
+        if !line.is_empty() {
+            line.push(' ');
+        }
+        line.push_str(&word);
+    }
+    if !line.is_empty() {
+        lines.push(line);
+    }
+    lines
 }
 
 fn stroke(pixmap: &mut Pixmap, path: &tiny_skia::Path, color: Color, width: f32) {
@@ -176,4 +219,24 @@ fn to_rgb(pixmap: &Pixmap) -> RgbImage {
         *dst = image::Rgb([c.red(), c.green(), c.blue()]);
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::wrap_words;
+
+    #[test]
+    fn words_wrap_within_the_width_and_nothing_is_lost() {
+        let text = "UNREAD: pointer not found (best candidate covers 19 % of its length)";
+        let lines = wrap_words(text, 20);
+        assert!(lines.iter().all(|l| l.len() <= 20), "{lines:?}");
+        assert_eq!(lines.join(" "), text);
+        assert_eq!(lines[0], "UNREAD: pointer not");
+    }
+
+    #[test]
+    fn a_word_longer_than_the_width_is_cut_on_its_own_line() {
+        assert_eq!(wrap_words("ab abcdefgh c", 4), ["ab", "abcd", "c"]);
+        assert!(wrap_words("   ", 4).is_empty());
+    }
 }

@@ -317,15 +317,10 @@ fn unseen_design_cell(
         .collect();
     let mut cell = CellScore::default();
     for (i, (reader, frame)) in views.iter().enumerate() {
-        let reading = pool.install(|| reader.read(&frame.image));
+        let reading = cell.read(reader, frame, pool);
         if let Some(dir) = &args.save_unseen {
             save_unseen_view(dir, family, i, reader.spec(), frame, &reading)?;
         }
-        cell.add(
-            reader.spec(),
-            &reading,
-            frame.truth.gauges.first().map(|g| g.value),
-        );
         timings.push(reading);
         bar.inc(1);
     }
@@ -372,13 +367,7 @@ fn read_cell(
 ) -> SimCell {
     let mut cell = CellScore::default();
     for frame in frames {
-        let reading = pool.install(|| reader.read(&frame.image));
-        cell.add(
-            reader.spec(),
-            &reading,
-            frame.truth.gauges.first().map(|g| g.value),
-        );
-        timings.push(reading);
+        timings.push(cell.read(reader, frame, pool));
         bar.inc(1);
     }
     cell.summary(gauge, label, frames.len())
@@ -397,6 +386,19 @@ struct CellScore {
 }
 
 impl CellScore {
+    /// Reads `frame` on the one-core `pool` and scores the reading against its truth.
+    fn read(
+        &mut self,
+        reader: &Reader,
+        frame: &gaugebot_sim::Frame,
+        pool: &rayon::ThreadPool,
+    ) -> Reading {
+        let reading = pool.install(|| reader.read(&frame.image));
+        let truth = frame.truth.gauges.first().map(|g| g.value);
+        self.add(reader.spec(), &reading, truth);
+        reading
+    }
+
     fn add(&mut self, spec: &GaugeSpec, reading: &Reading, truth: Option<f64>) {
         match (reading.status, reading.value, truth) {
             (Status::Unread, _, _) | (_, None, _) | (_, _, None) => self.unread += 1,

@@ -60,7 +60,8 @@ pub fn chroma_likeness(px: [f32; 3], direction: [f32; 3]) -> f32 {
     (along / grey.max(0.05) * 1.2).clamp(0.0, 1.0)
 }
 
-fn luma(c: [f32; 3]) -> f32 {
+/// Rec. 601 luma of an RGB colour in `[0, 1]`.
+pub(crate) fn luma(c: [f32; 3]) -> f32 {
     0.299 * c[0] + 0.587 * c[1] + 0.114 * c[2]
 }
 

@@ -873,7 +873,7 @@ impl Reader {
             PointerContrast::Chroma { direction } => {
                 crate::pointer::chroma_likeness(*px, direction)
             }
-            _ => 0.299 * px[0] + 0.587 * px[1] + 0.114 * px[2],
+            _ => crate::pointer::luma(*px),
         };
         let median = |v: &[[f32; 3]]| {
             let mut m: Vec<f32> = v.iter().map(measure).collect();
@@ -894,10 +894,8 @@ impl Reader {
         if !matches!(self.pointer_contrast, PointerContrast::Chroma { .. }) {
             return None;
         }
-        let luma = |c: gaugebot_gauge::spec::Color| {
-            let [r, g, b] = c.0.map(|v| v as f64 / 255.0);
-            0.299 * r + 0.587 * g + 0.114 * b
-        };
+        let luma =
+            |c: gaugebot_gauge::spec::Color| crate::pointer::luma(c.0.map(|v| v as f32 / 255.0));
         let (pointer, face) = (luma(self.spec.pointer.color), luma(self.spec.face.color));
         ((pointer - face).abs() >= 0.25).then_some(if pointer < face {
             PointerContrast::Dark

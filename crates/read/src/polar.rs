@@ -61,6 +61,13 @@ impl FaceToImage {
             .map_or(1.0, |(squeeze, _)| squeeze)
     }
 
+    /// Image pixels per face millimetre at the pivot (the root of the linear part's
+    /// determinant: the mean scale of a map that squeezes one axis).
+    pub fn px_per_mm(&self) -> f64 {
+        let m = self.image_from_face_mm.0;
+        (m[(0, 0)] * m[(1, 1)] - m[(0, 1)] * m[(1, 0)]).abs().sqrt()
+    }
+
     /// The same map shifted in the image so that the pivot (face origin) lands on `pivot_px`;
     /// unchanged if the pivot maps to infinity.
     pub fn with_pivot_at(self, pivot_px: [f64; 2]) -> FaceToImage {

@@ -761,8 +761,7 @@ impl Reader {
         let near_mm = p.length_mm / 3.0;
         let reach_mm = near_mm.max(self.spec.dial_diameter_mm / 2.0 * HUB_REACH);
         let hubs = hub_candidates(gray, map, p.hub_diameter_mm / 2.0, reach_mm);
-        let m = map.image_from_face_mm.0;
-        let px_per_mm = (m[(0, 0)] * m[(1, 1)] - m[(0, 1)] * m[(1, 0)]).abs().sqrt();
+        let px_per_mm = map.px_per_mm();
         let centre = map
             .image_from_face_mm
             .apply([0.0, 0.0])
@@ -786,11 +785,8 @@ impl Reader {
         };
         let consider = |best: &mut PivotChoice,
                         found: Result<PointerFound, String>,
-                        hub: Option<&HubCandidate>| {
-            let m = match hub {
-                Some(h) => (*map).with_pivot_at(h.center_px),
-                None => *map,
-            };
+                        hub: Option<&HubCandidate>,
+                        m: &FaceToImage| {
             let pivot = m.image_from_face_mm.apply([0.0, 0.0]);
             let clear = pivot.is_some_and(|p| hubs.iter().any(|h| h.is_clear() && h.covers(p)));
             // The rim's own centre is confirmed by either sign of a hub; a pivot moved
@@ -798,9 +794,9 @@ impl Reader {
             // dark stroke or a glyph's loop alone has misled it).
             let has_hub = found.is_ok()
                 && match hub {
-                    None => clear || self.hub_at(image, &m),
+                    None => clear || self.hub_at(image, m),
                     Some(h) => {
-                        h.is_clear() && (h.support >= WHOLE_HUB_SUPPORT || self.hub_at(image, &m))
+                        h.is_clear() && (h.support >= WHOLE_HUB_SUPPORT || self.hub_at(image, m))
                     }
                 };
             let far = hub.is_some_and(is_far);
@@ -824,15 +820,12 @@ impl Reader {
             for &contrast in &contrasts {
                 if !far {
                     let found = self.find_pointer_band_by(image, map, contrast);
-                    consider(&mut best, found, None);
+                    consider(&mut best, found, None, map);
                 }
                 for hub in hubs.iter().filter(|h| is_far(h) == far) {
-                    let found = self.find_pointer_band_by(
-                        image,
-                        &(*map).with_pivot_at(hub.center_px),
-                        contrast,
-                    );
-                    consider(&mut best, found, Some(hub));
+                    let moved = (*map).with_pivot_at(hub.center_px);
+                    let found = self.find_pointer_band_by(image, &moved, contrast);
+                    consider(&mut best, found, Some(hub), &moved);
                 }
                 if best.found.is_ok() && best.has_hub {
                     return best;
@@ -1039,8 +1032,7 @@ fn hub_candidates(
     let Some(pivot) = map.image_from_face_mm.apply([0.0, 0.0]) else {
         return Vec::new();
     };
-    let m = map.image_from_face_mm.0;
-    let px_per_mm = (m[(0, 0)] * m[(1, 1)] - m[(0, 1)] * m[(1, 0)]).abs().sqrt();
+    let px_per_mm = map.px_per_mm();
     let hub_px = hub_radius_mm * px_per_mm;
     let reach = reach_mm * px_per_mm;
     let options = crate::dial::CircleOptions {

@@ -126,12 +126,13 @@ pub fn read(args: &BenchReadArgs) -> anyhow::Result<()> {
         timings_unseen: Vec::new(),
     };
     if !args.real_only {
+        let wanted = |name: &str| args.gauges.is_empty() || args.gauges.iter().any(|g| g == name);
         // Seeds follow each type's place among all three, so a cell's views are the same
         // whether or not `--gauge` picks it out.
         let types: Vec<(usize, &str)> = PAPER_TYPES
             .into_iter()
             .enumerate()
-            .filter(|(_, t)| args.gauges.is_empty() || args.gauges.iter().any(|g| g == t))
+            .filter(|(_, t)| wanted(t))
             .collect();
         let mut cells: Vec<(String, Option<LightingScene>, f64)> = Vec::new();
         for l in LightingScene::ALL {
@@ -140,7 +141,6 @@ pub fn read(args: &BenchReadArgs) -> anyhow::Result<()> {
         for h in [1.1, 1.5] {
             cells.push((format!("indoor {h} m"), Some(LightingScene::Indoor), h));
         }
-        let wanted = |name: &str| args.gauges.is_empty() || args.gauges.iter().any(|g| g == name);
         let families = if wanted(UNSEEN_DESIGNS) {
             DesignFamily::ALL.len()
         } else {

@@ -304,6 +304,9 @@ impl Reader {
         };
         watch.lap(&mut t, "dial");
         let wide_colour_pointer = self.wide_colour_pointer();
+        if self.template.is_none() && !wide_colour_pointer {
+            return self.read_dial_hypotheses(image, &gray, circles, t, ev);
+        }
         // With a template, the largest light-faced circle (the face inside its bezel); the
         // template match then finds the exact region. Without one, the best-supported
         // circle: on the real water-meter crops that is the printed ring (measured: 7.6 %
@@ -328,15 +331,97 @@ impl Reader {
             }
             None => return Reading::unread(unit, "no dial found (no circle in the image)", t, ev),
         };
+        self.read_dial(image, &gray, &circle, t, ev, watch).0
+    }
+
+    /// A dial read without a template and with a narrow pointer, tried about each of the
+    /// best-supported circles in turn (a housing's outline, its shadow or a deep bezel can
+    /// outvote the face's rim) until one gives a reading whose geometry does not doubt the
+    /// dial (its rim, printed ring and hub agreeing); the first `ok`, else the first such
+    /// `uncertain`, else the first `uncertain`, else the first circle's `unread` is
+    /// returned, with the time of every attempt.
+    fn read_dial_hypotheses(
+        &self,
+        image: &RgbImage,
+        gray: &GrayF32,
+        circles: Vec<crate::dial::Circle>,
+        mut t: Timings,
+        ev: Evidence,
+    ) -> Reading {
+        let unit = self.spec.unit.as_str();
+        let mut tried: Vec<crate::dial::Circle> = Vec::new();
+        let mut best: Option<(Reading, usize)> = None;
+        // An `ok` reading, then one whose geometry does not doubt its dial (uncertain only
+        // for the error it carries), then any reading.
+        let rank = |r: &Reading, doubted: bool| match r.status {
+            Status::Ok => 3,
+            Status::Uncertain if !doubted => 2,
+            Status::Uncertain => 1,
+            Status::Unread => 0,
+        };
+        for circle in circles {
+            if tried.len() >= DIAL_HYPOTHESES {
+                break;
+            }
+            if tried.iter().any(|c| same_dial(c, &circle)) {
+                continue;
+            }
+            tried.push(circle);
+            let (mut reading, doubted) = self.read_dial(
+                image,
+                gray,
+                &circle,
+                Timings::default(),
+                ev.clone(),
+                Stopwatch::start(),
+            );
+            reading.evidence.dial_hypothesis = Some(tried.len());
+            for (stage, ms) in &reading.timings_ms.0 {
+                t.add(stage, *ms);
+            }
+            let r = rank(&reading, doubted);
+            if best.as_ref().is_none_or(|b| r > b.1) {
+                best = Some((reading, r));
+            }
+            if best.as_ref().is_some_and(|b| b.1 >= 2) {
+                break;
+            }
+        }
+        match best {
+            Some((mut reading, _)) => {
+                reading.timings_ms = t;
+                reading
+            }
+            None => Reading::unread(unit, "no dial found (no circle in the image)", t, ev),
+        }
+    }
+
+    /// Reads the dial whose rim is near `circle`: its front view, pointer, value and status,
+    /// and whether the geometry found doubts that `circle` is the dial's rim (see
+    /// [`Self::read_dial_hypotheses`]).
+    fn read_dial(
+        &self,
+        image: &RgbImage,
+        gray: &GrayF32,
+        circle: &crate::dial::Circle,
+        mut t: Timings,
+        mut ev: Evidence,
+        mut watch: Stopwatch,
+    ) -> (Reading, bool) {
+        let unit = self.spec.unit.as_str();
+        let wide_colour_pointer = self.wide_colour_pointer();
+        let circle = *circle;
         ev.dial_circle_px = Some([circle.center_px[0], circle.center_px[1], circle.radius_px]);
         let mut reasons: Vec<String> = Vec::new();
+        // Whether the rim, ring or hub found argue against this being the dial's centre.
+        let mut dial_doubted = false;
 
         let mut map = match &self.template {
             Some(template) => {
                 ev.method = Some("template");
                 match rectify_by_template(
                     template,
-                    &gray,
+                    gray,
                     &circle,
                     &self.options.template,
                     &mut t,
@@ -348,7 +433,7 @@ impl Reader {
                         // type): fall back to the rim's geometry, and say so.
                         ev.method = Some("rim-geometry (template failed)");
                         reasons.push(format!("{reason}; read from the dial's rim instead"));
-                        let map = self.rectify_by_rim(&gray, &circle);
+                        let map = self.rectify_by_rim(gray, &circle);
                         watch.lap(&mut t, "rim");
                         map
                     }
@@ -358,9 +443,9 @@ impl Reader {
                 if ev.method.is_none() {
                     ev.method = Some("rim-geometry");
                 }
-                let mut map = self.rectify_by_rim(&gray, &circle);
+                let mut map = self.rectify_by_rim(gray, &circle);
                 watch.lap(&mut t, "rim");
-                if let Some(mut ring) = self.ring_centre(image, &gray, &circle, &map) {
+                if let Some(mut ring) = self.ring_centre(image, gray, &circle, &map) {
                     // The printed ring is concentric with the dial's rim: far apart, one
                     // of the two is something else (a housing's edge, a shadow's).
                     let apart_from = |ring: &crate::ring::RingCentre, c: [f64; 2]| {
@@ -376,9 +461,9 @@ impl Reader {
                             center_px: ring.center_px,
                             ..circle
                         };
-                        if let Some(e) = rim_ellipse(&gray, &about_ring) {
+                        if let Some(e) = rim_ellipse(gray, &about_ring) {
                             let refit = self.face_from_ellipse(&e);
-                            if let Some(again) = self.ring_centre(image, &gray, &about_ring, &refit)
+                            if let Some(again) = self.ring_centre(image, gray, &about_ring, &refit)
                                 && let now = apart_from(&again, e.center_px)
                                 && now <= MAX_RING_RIM_APART
                             {
@@ -394,6 +479,7 @@ impl Reader {
                     map = map.with_pivot_at(ring.center_px);
                     ev.ring_center_px = Some(ring.center_px);
                     if ev.method == Some("rim-geometry") && apart > MAX_RING_RIM_APART {
+                        dial_doubted = true;
                         reasons.push(format!(
                             "the printed ring's centre is {:.0} % of the radius from the rim's: \
                              the circle found may not be the dial's rim",
@@ -417,12 +503,13 @@ impl Reader {
             // centre, which a deep bezel, a housing's edge or a steep view moves off the
             // pointer's own; the hub, a small disc of known size, is where the pointer
             // turns. Each hub candidate's pointer search is scored and the best kept.
-            let choice = self.find_pointer_band_about_hub(image, &gray, &map);
+            let choice = self.find_pointer_band_about_hub(image, gray, &map);
             if let Some(pivot) = choice.hub {
                 map = map.with_pivot_at(pivot);
                 ev.hub_center_px = Some(pivot);
             }
             if choice.found.is_ok() && !choice.has_hub {
+                dial_doubted = true;
                 reasons.push(
                     "no hub at the pivot the pointer was found about: the dial's centre may \
                      be wrong"
@@ -434,12 +521,14 @@ impl Reader {
             {
                 // A numeral's loop near a dark stroke can pass for a hub with a short
                 // pointer; the hub's own pointer runs most of its length.
+                dial_doubted = true;
                 reasons.push(format!(
                     "the pointer found about the hub covers only {:.0} % of its length",
                     found.score * 100.0
                 ));
             }
             if choice.found.is_ok() && choice.far {
+                dial_doubted = true;
                 reasons.push(
                     "the pointer turns about a hub far from the rim's centre: the rim found \
                      may not be the dial's"
@@ -455,7 +544,7 @@ impl Reader {
         let center_px = map.image_from_face_mm.apply([0.0, 0.0]);
         let found = match found {
             Ok(f) => f,
-            Err(reason) => return Reading::unread(unit, reason, t, ev),
+            Err(reason) => return (Reading::unread(unit, reason, t, ev), dial_doubted),
         };
         ev.pointer_scores = Some([found.score, found.second_score]);
         let angle = found.angle_deg;
@@ -507,6 +596,22 @@ impl Reader {
             watch.lap(&mut t, "scale");
         }
 
+        // Nor does a round rim show how the gauge is turned on its mount (its roll), which
+        // the printed scale does where its ticks can be told apart; a wide pointer's own
+        // scatter term holds its dials' (calibrated on the real crops).
+        let mut roll_sigma_deg = 0.0;
+        if ev.method != Some("template") && !wide_colour_pointer {
+            roll_sigma_deg = MOUNTING_ROLL_SIGMA_DEG;
+            if self.options.use_ticks
+                && let Some(roll) = self.scale_roll(image, &map, angle, pointer_width_deg)
+            {
+                scale_angle = angle - roll.roll_deg;
+                roll_sigma_deg = roll.sigma_deg;
+                ev.scale_roll_deg = Some(roll.roll_deg);
+            }
+            watch.lap(&mut t, "scale");
+        }
+
         // Value, uncertainty, status.
         let value = match spec.value_from_angle(scale_angle) {
             Some(v) => v,
@@ -522,11 +627,14 @@ impl Reader {
                         spec.scale.max
                     }
                 } else {
-                    return Reading::unread(
-                        unit,
-                        format!("pointer at {scale_angle:.1} deg lies outside the scale"),
-                        t,
-                        ev,
+                    return (
+                        Reading::unread(
+                            unit,
+                            format!("pointer at {scale_angle:.1} deg lies outside the scale"),
+                            t,
+                            ev,
+                        ),
+                        dial_doubted,
                     );
                 }
             }
@@ -550,10 +658,14 @@ impl Reader {
         } else {
             0.0
         };
+        // Nor does a round rim show how the gauge is turned on its mount (its roll); a
+        // wide pointer's own scatter term holds its dials' (calibrated on the real crops).
+
         let sigma_deg = (found.sigma_deg.powi(2)
             + tick_sigma_deg.powi(2)
             + homography_sigma_deg.powi(2)
             + geometry_sigma_deg.powi(2)
+            + roll_sigma_deg.powi(2)
             + (step * 0.05).powi(2))
         .sqrt();
         let uncertainty = sigma_deg * slope;
@@ -572,7 +684,7 @@ impl Reader {
             ));
         }
         watch.lap(&mut t, "value");
-        Reading {
+        let reading = Reading {
             status: if reasons.is_empty() {
                 Status::Ok
             } else {
@@ -590,7 +702,8 @@ impl Reader {
             center_px,
             timings_ms: t,
             evidence: ev,
-        }
+        };
+        (reading, dial_doubted)
     }
 
     /// The pivot of a dial read without a template: the centre of its printed ring of ticks
@@ -649,6 +762,58 @@ impl Reader {
                 ..r
             }
         })
+    }
+
+    /// The turn of the printed scale about the pivot of `map` against the spec's
+    /// ([`crate::scale::scale_roll`]): the tick band unwrapped over the whole turn, and
+    /// again beyond the minor ticks' length where only major ticks reach; marks under the
+    /// pointer at `pointer_deg` (and its tail) are left out.
+    fn scale_roll(
+        &self,
+        image: &RgbImage,
+        map: &FaceToImage,
+        pointer_deg: f64,
+        pointer_width_deg: f64,
+    ) -> Option<crate::scale::ScaleRoll> {
+        let spec = &self.spec;
+        let f = &spec.face;
+        let r_outer = f.scale_radius * spec.dial_diameter_mm / 2.0;
+        let step = self.options.tick_step_deg;
+        let columns = (360.0 / step).round() as usize;
+        let div_deg =
+            spec.sweep_deg() / ((spec.scale.max - spec.scale.min) / spec.scale.minor_division);
+        let tick_width_deg = (f.minor_tick_width_mm / r_outer).to_degrees();
+        let bg = (tick_width_deg * 3.0).max(div_deg * 0.4).min(div_deg * 0.8);
+        let band = |r_outer: f64, from_mm: f64, to_mm: f64| -> Vec<f64> {
+            let rows = 8;
+            let radii: Vec<f64> = (0..rows)
+                .map(|i| r_outer - (from_mm + (to_mm - from_mm) * i as f64 / (rows - 1) as f64))
+                .collect();
+            let polar = sample_polar(image, map, -180.0, step, columns, &radii);
+            let hidden = pointer_width_deg.max(tick_width_deg) * 1.5;
+            detect_ticks(&polar, self.tick_contrast, bg)
+                .into_iter()
+                .filter(|&a| {
+                    wrap_deg(a - pointer_deg).abs() > hidden
+                        && (spec.pointer.tail_mm <= 0.0
+                            || wrap_deg(a - pointer_deg - 180.0).abs() > hidden)
+                })
+                .collect()
+        };
+        let minor_len = f.minor_tick_mm;
+        let minor = band(r_outer, minor_len * 0.15, minor_len * 0.85);
+        let major = if f.major_tick_mm > minor_len * MAJOR_TICK_LONGER {
+            band(r_outer, minor_len * 1.15, f.major_tick_mm * 0.85)
+        } else {
+            Vec::new()
+        };
+        crate::scale::scale_roll(
+            spec,
+            &minor,
+            &major,
+            MAX_SCALE_ROLL_DEG,
+            MIN_ROLL_TICK_SHARE,
+        )
     }
 
     /// The pointer's share of the dial's area (hub and blade, the blade as a wedge) and
@@ -1109,6 +1274,35 @@ const CLEAR_HUB_SUPPORT: f64 = 0.8;
 /// or a housing's shadow can put the circle found that far off the face's).
 const HUB_REACH: f64 = 0.45;
 
+/// Standard deviation of a gauge's turn on its mount about the dial's axis, degrees: a
+/// gauge mounted up to 3 degrees off level either way (as the simulator places them),
+/// uniform. Read from the rim alone it is an error of the pointer's angle; on 700 unseen-
+/// design views read without a template it was the largest one left (median error 1.5
+/// degrees with the pivot within a pixel; 60 % within two standard deviations without it,
+/// 93 % with it).
+const MOUNTING_ROLL_SIGMA_DEG: f64 = 1.73;
+
+/// The scale's turn is sought within this many degrees either way: a mount's roll (up to
+/// 3) and what the rim's ellipse leaves of the view's.
+const MAX_SCALE_ROLL_DEG: f64 = 5.0;
+
+/// Share of the spec's minor ticks that must be matched for the scale's turn to count.
+const MIN_ROLL_TICK_SHARE: f64 = 0.4;
+
+/// Major ticks are told from minor ones by length only when longer by this factor.
+const MAJOR_TICK_LONGER: f64 = 1.3;
+
+/// Circles tried as the dial's rim for a narrow pointer read without a template.
+const DIAL_HYPOTHESES: usize = 4;
+
+/// Whether two circles are one dial hypothesis: centres within a tenth of the radius and
+/// radii within a tenth of each other.
+fn same_dial(a: &crate::dial::Circle, b: &crate::dial::Circle) -> bool {
+    let r = a.radius_px.max(b.radius_px);
+    (a.center_px[0] - b.center_px[0]).hypot(a.center_px[1] - b.center_px[1]) < 0.1 * r
+        && (a.radius_px - b.radius_px).abs() < 0.1 * r
+}
+
 /// Hub candidates tried for a pointer read without a template.
 const HUB_CANDIDATES: usize = 8;
 
@@ -1173,7 +1367,7 @@ impl Stopwatch {
 
     /// Records the time since the last lap as `stage`.
     fn lap(&mut self, t: &mut Timings, stage: &str) {
-        t.push(stage, ms_since(self.last));
+        t.add(stage, ms_since(self.last));
         self.last = Instant::now();
     }
 }

@@ -25,6 +25,14 @@ impl Timings {
         self.0.push((stage.to_string(), ms));
     }
 
+    /// Adds `ms` to a stage's time, the stage appended if it has none yet.
+    pub fn add(&mut self, stage: &str, ms: f64) {
+        match self.0.iter_mut().find(|(s, _)| s == stage) {
+            Some((_, total)) => *total += ms,
+            None => self.push(stage, ms),
+        }
+    }
+
     /// Sum of all stages, milliseconds.
     pub fn total_ms(&self) -> f64 {
         self.0.iter().map(|(_, ms)| ms).sum()
@@ -87,6 +95,12 @@ pub struct Evidence {
     /// The region of the image the dial was read in, `[x, y, width, height]` pixels, when it
     /// was located in a wider view first ([`crate::locate`]).
     pub located_px: Option<[u32; 4]>,
+    /// Which of the circles tried as the dial's rim gave the reading (1: the best-supported),
+    /// when several may be tried (narrow pointers read without a template).
+    pub dial_hypothesis: Option<usize>,
+    /// How far the printed scale is turned clockwise of the spec's, degrees, when its
+    /// ticks gave the turn (dials read without a template).
+    pub scale_roll_deg: Option<f64>,
 }
 
 /// A reading of one gauge in one image.

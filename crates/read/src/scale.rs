@@ -185,6 +185,111 @@ pub fn correct_with_ticks(
     }
 }
 
+/// The turn of the printed scale against the spec's, found from all the ticks seen.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ScaleRoll {
+    /// Detected ticks lie this far clockwise of the spec's angles, degrees.
+    pub roll_deg: f64,
+    /// Standard deviation of `roll_deg` from the matched ticks' scatter, degrees.
+    pub sigma_deg: f64,
+    /// The spec's minor ticks matched at that turn.
+    pub matched: usize,
+}
+
+/// The turn within `max_roll_deg` either way that best brings the spec's minor ticks onto
+/// the `minor` ticks detected and its major ticks onto the `major` ones (ticks detected
+/// reaching as far as a major tick's length), each within a fifth of a division, refined
+/// by the mean offset of the minor ticks matched. A scale is periodic: turned by a whole
+/// division it still matches all but an end tick, and only its major ticks tell the two
+/// turns apart. `None` unless the best turn matches at least `min_share` of the spec's
+/// minor ticks and every turn a third of a division or more away scores at most
+/// `UNIQUE_SHARE` of it.
+pub fn scale_roll(
+    spec: &GaugeSpec,
+    minor: &[f64],
+    major: &[f64],
+    max_roll_deg: f64,
+    min_share: f64,
+) -> Option<ScaleRoll> {
+    let angles = |values: Vec<f64>| -> Vec<f64> {
+        values
+            .iter()
+            .filter_map(|&v| spec.angle_from_value(v))
+            .collect()
+    };
+    let expected = angles(spec.minor_tick_values());
+    let expected_major = angles(spec.major_tick_values());
+    if expected.len() < 3 || minor.is_empty() {
+        return None;
+    }
+    let step = spec.sweep_deg() / (expected.len() - 1).max(1) as f64;
+    let tolerance = step * 0.2;
+    let nearest = |detected: &[f64], a: f64| {
+        detected
+            .iter()
+            .map(|&d| wrap_deg(d - a))
+            .min_by(|x, y| x.abs().total_cmp(&y.abs()))
+            .unwrap_or(f64::INFINITY)
+    };
+    let matches = |expected: &[f64], detected: &[f64], roll: f64| {
+        expected
+            .iter()
+            .filter(|&&e| nearest(detected, e + roll).abs() <= tolerance)
+            .count()
+    };
+    // Each tick counts by how near its detected one is (1 on it, 0 at the tolerance), so
+    // the score peaks at the turn rather than holding level across the tolerance.
+    let closeness = |expected: &[f64], detected: &[f64], roll: f64| {
+        expected
+            .iter()
+            .map(|&e| (1.0 - nearest(detected, e + roll).abs() / tolerance).max(0.0))
+            .sum::<f64>()
+    };
+    let trial = (tolerance / 4.0).max(0.02);
+    let n = (max_roll_deg / trial).ceil() as i64;
+    // (turn, minor ticks matched, score)
+    let scores: Vec<(f64, usize, f64)> = (-n..=n)
+        .map(|i| {
+            let roll = i as f64 * trial;
+            let m = matches(&expected, minor, roll);
+            let score = closeness(&expected, minor, roll)
+                + MAJOR_WEIGHT * closeness(&expected_major, major, roll);
+            (roll, m, score)
+        })
+        .collect();
+    let &(best_roll, best_matched, best) = scores.iter().max_by(|a, b| a.2.total_cmp(&b.2))?;
+    if (best_matched as f64) < min_share * expected.len() as f64 {
+        return None;
+    }
+    let rival = scores
+        .iter()
+        .filter(|c| (c.0 - best_roll).abs() >= step / 3.0)
+        .map(|c| c.2)
+        .fold(0.0, f64::max);
+    if rival > UNIQUE_SHARE * best {
+        return None;
+    }
+    let offsets: Vec<f64> = expected
+        .iter()
+        .map(|&e| nearest(minor, e + best_roll) + best_roll)
+        .filter(|o| (o - best_roll).abs() <= tolerance)
+        .collect();
+    let m = offsets.len() as f64;
+    let mean = offsets.iter().sum::<f64>() / m;
+    let spread = (offsets.iter().map(|o| (o - mean).powi(2)).sum::<f64>() / m).sqrt();
+    Some(ScaleRoll {
+        roll_deg: mean,
+        sigma_deg: spread / m.sqrt(),
+        matched: offsets.len(),
+    })
+}
+
+/// Weight of a matched major tick against a minor one in [`scale_roll`].
+const MAJOR_WEIGHT: f64 = 3.0;
+
+/// A rival turn of the scale may match at most this share of the best one's ticks.
+const UNIQUE_SHARE: f64 = 0.85;
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -210,6 +315,49 @@ mod tests {
         let v = spec.value_from_angle(c.scale_angle_deg).unwrap();
         assert!((v - true_value).abs() < 1e-9, "{v}");
         assert!(c.ticks_used >= 4);
+    }
+
+    #[test]
+    fn the_scale_turn_is_found_from_its_ticks_among_stray_marks() {
+        let spec = spec();
+        let seen = |values: Vec<f64>| -> Vec<f64> {
+            values
+                .iter()
+                .enumerate()
+                // A third of the ticks hidden, the rest seen 2.3 deg clockwise with jitter.
+                .filter(|(i, _)| i % 3 != 1)
+                .map(|(i, &v)| {
+                    spec.angle_from_value(v).unwrap() + 2.3 + 0.05 * ((i % 5) as f64 - 2.0)
+                })
+                .collect()
+        };
+        let mut minor = seen(spec.minor_tick_values());
+        let major = seen(spec.major_tick_values());
+        // Numerals and a label's strokes taken for ticks.
+        minor.extend([-150.0, -100.3, 12.7, 33.1, 170.0]);
+        let roll = scale_roll(&spec, &minor, &major, 5.0, 0.3).expect("a turn");
+        assert!((roll.roll_deg - 2.3).abs() < 0.1, "{roll:?}");
+        assert!(roll.matched >= 30, "{roll:?}");
+        assert!(roll.sigma_deg < 0.05, "{roll:?}");
+    }
+
+    #[test]
+    fn a_scale_of_identical_divisions_all_round_has_no_turn() {
+        // (A major tick every sixth division, none of them seen long.)
+        // Ticks every 10 deg all the way round: any turn by a division fits as well.
+        let mut spec = spec();
+        spec.scale.min = 0.0;
+        spec.scale.max = 36.0;
+        spec.scale.min_angle_deg = Some(-180.0);
+        spec.scale.max_angle_deg = Some(180.0);
+        spec.scale.minor_division = 1.0;
+        spec.scale.major_division = 6.0;
+        spec.scale.points.clear();
+        let detected: Vec<f64> = (0..36).map(|i| -180.0 + 10.0 * i as f64 + 1.0).collect();
+        assert_eq!(scale_roll(&spec, &detected, &[], 15.0, 0.3), None);
+        // Within a third of a division the turn is unique again.
+        let roll = scale_roll(&spec, &detected, &[], 3.0, 0.3).expect("a turn");
+        assert!((roll.roll_deg - 1.0).abs() < 1e-9, "{roll:?}");
     }
 
     #[test]

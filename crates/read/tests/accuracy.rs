@@ -274,6 +274,7 @@ fn unseen_designs_without_template_are_read_or_said_unread() {
             unread: 0,
             wrong_but_ok: 0,
         };
+        let mut within_two_sigma = 0;
         for i in 0..10u64 {
             let seed = 2026 ^ (8 << 40 | f_idx << 32 | i);
             let mut rng = gaugebot_sim::rng::Rng::new(seed);
@@ -301,12 +302,22 @@ fn unseen_designs_without_template_are_read_or_said_unread() {
                     if status == Status::Ok && e > 1.0 {
                         t.wrong_but_ok += 1;
                     }
+                    if (v - truth).abs() <= 2.0 * r.uncertainty.unwrap_or(0.0) {
+                        within_two_sigma += 1;
+                    }
                     t.errors_div.push(e);
                 }
             }
         }
+        // The mount's roll, which the rim cannot show, is in the uncertainty (6 of the 10
+        // dark-face views within two sigma without it).
+        assert!(
+            within_two_sigma >= 8,
+            "{}: {within_two_sigma} within two sigma",
+            family.name()
+        );
         eprintln!(
-            "{}: {} read, {} unread, mean error {:.3} divisions",
+            "{}: {} read, {} unread, mean error {:.3} divisions, {within_two_sigma} within two sigma",
             family.name(),
             t.errors_div.len(),
             t.unread,

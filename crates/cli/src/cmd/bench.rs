@@ -348,6 +348,7 @@ fn save_unseen_view(
     std::fs::write(path("toml"), spec.to_toml_string())?;
     let record = serde_json::json!({
         "truth": frame.truth.gauges.first().map(|g| g.value),
+        "gauge_truth": frame.truth.gauges.first(),
         "reading": reading,
     });
     std::fs::write(path("json"), serde_json::to_string_pretty(&record)?)?;

@@ -779,17 +779,24 @@ impl Reader {
         let f = &spec.face;
         let r_outer = f.scale_radius * spec.dial_diameter_mm / 2.0;
         let step = self.options.tick_step_deg;
-        let columns = (360.0 / step).round() as usize;
         let div_deg =
             spec.sweep_deg() / ((spec.scale.max - spec.scale.min) / spec.scale.minor_division);
         let tick_width_deg = (f.minor_tick_width_mm / r_outer).to_degrees();
         let bg = (tick_width_deg * 3.0).max(div_deg * 0.4).min(div_deg * 0.8);
-        let band = |r_outer: f64, from_mm: f64, to_mm: f64| -> Vec<f64> {
+        // `k`: the face's true scale over the map's, for a rim that is not the face's own
+        // (a bezel's outer edge makes the map's millimetres too large by a fifth).
+        let polar_band = |k: f64, step: f64, from_mm: f64, to_mm: f64| {
             let rows = 8;
             let radii: Vec<f64> = (0..rows)
-                .map(|i| r_outer - (from_mm + (to_mm - from_mm) * i as f64 / (rows - 1) as f64))
+                .map(|i| {
+                    k * (r_outer - (from_mm + (to_mm - from_mm) * i as f64 / (rows - 1) as f64))
+                })
                 .collect();
-            let polar = sample_polar(image, map, -180.0, step, columns, &radii);
+            let columns = (360.0 / step).round() as usize;
+            sample_polar(image, map, -180.0, step, columns, &radii)
+        };
+        let band = |k: f64, step: f64, from_mm: f64, to_mm: f64| -> Vec<f64> {
+            let polar = polar_band(k, step, from_mm, to_mm);
             let hidden = pointer_width_deg.max(tick_width_deg) * 1.5;
             detect_ticks(&polar, self.tick_contrast, bg)
                 .into_iter()
@@ -801,9 +808,19 @@ impl Reader {
                 .collect()
         };
         let minor_len = f.minor_tick_mm;
-        let minor = band(r_outer, minor_len * 0.15, minor_len * 0.85);
+        // The tick band where most ticks show, sought coarsely in angle, then read finely.
+        let coarse = (step * 2.5).max(0.25);
+        let k = (0..TICK_BAND_SCALES)
+            .map(|i| {
+                let k = TICK_BAND_SCALE_MIN + TICK_BAND_SCALE_STEP * i as f64;
+                let polar = polar_band(k, coarse, minor_len * 0.15, minor_len * 0.85);
+                (k, crate::scale::count_ticks(&polar, self.tick_contrast, bg))
+            })
+            .max_by_key(|c| c.1)
+            .map_or(1.0, |c| c.0);
+        let minor = band(k, step, minor_len * 0.15, minor_len * 0.85);
         let major = if f.major_tick_mm > minor_len * MAJOR_TICK_LONGER {
-            band(r_outer, minor_len * 1.15, f.major_tick_mm * 0.85)
+            band(k, step, minor_len * 1.15, f.major_tick_mm * 0.85)
         } else {
             Vec::new()
         };
@@ -1288,6 +1305,13 @@ const MAX_SCALE_ROLL_DEG: f64 = 5.0;
 
 /// Share of the spec's minor ticks that must be matched for the scale's turn to count.
 const MIN_ROLL_TICK_SHARE: f64 = 0.4;
+
+/// The tick band is sought at these scales of the map's (the face's true size over the
+/// one its rim implies): from a bezel's outer edge taken for the rim (about 0.8) to a rim
+/// found a little inside the face's.
+const TICK_BAND_SCALE_MIN: f64 = 0.72;
+const TICK_BAND_SCALE_STEP: f64 = 0.03;
+const TICK_BAND_SCALES: usize = 14;
 
 /// Major ticks are told from minor ones by length only when longer by this factor.
 const MAJOR_TICK_LONGER: f64 = 1.3;

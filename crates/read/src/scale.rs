@@ -28,30 +28,10 @@ pub fn detect_ticks(
     contrast: PointerContrast,
     background_deg: f64,
 ) -> Vec<f64> {
-    let like = likeness(polar, contrast, background_deg);
-    let binary = BinaryImage {
-        width: polar.columns,
-        height: polar.rows(),
-        pixels: like.iter().map(|&v| v > 0.45).collect(),
-    };
+    let binary = tick_pixels(polar, contrast, background_deg);
     let skeleton = zhang_suen(&binary).column_counts();
-    let counts = binary.column_counts();
-    let need = (polar.rows() as f64 * 0.6).ceil() as usize;
     let mut ticks = Vec::new();
-    let mut c = 0;
-    while c < counts.len() {
-        if counts[c] < need {
-            c += 1;
-            continue;
-        }
-        let start = c;
-        while c < counts.len() && counts[c] >= need {
-            c += 1;
-        }
-        // A tick is narrow: a long run of columns is an arc or band, not a tick.
-        if c - start > 12 {
-            continue;
-        }
+    for (start, c) in tick_runs(&binary, polar.rows()) {
         let (mut weight, mut sum) = (0.0, 0.0);
         for (col, &n) in skeleton.iter().enumerate().take(c).skip(start) {
             weight += n as f64;
@@ -66,6 +46,44 @@ pub fn detect_ticks(
         ticks.push(polar.angle_deg(centre));
     }
     ticks
+}
+
+/// How many ticks [`detect_ticks`] would find in `polar`, without placing them (no
+/// thinning): for comparing bands.
+pub fn count_ticks(polar: &PolarImage, contrast: PointerContrast, background_deg: f64) -> usize {
+    tick_runs(&tick_pixels(polar, contrast, background_deg), polar.rows()).len()
+}
+
+fn tick_pixels(polar: &PolarImage, contrast: PointerContrast, background_deg: f64) -> BinaryImage {
+    let like = likeness(polar, contrast, background_deg);
+    BinaryImage {
+        width: polar.columns,
+        height: polar.rows(),
+        pixels: like.iter().map(|&v| v > 0.45).collect(),
+    }
+}
+
+/// Column runs `[start, end)` where most of the band is tick-like, narrow enough to be a
+/// tick (a long run is an arc or band).
+fn tick_runs(binary: &BinaryImage, rows: usize) -> Vec<(usize, usize)> {
+    let counts = binary.column_counts();
+    let need = (rows as f64 * 0.6).ceil() as usize;
+    let mut runs = Vec::new();
+    let mut c = 0;
+    while c < counts.len() {
+        if counts[c] < need {
+            c += 1;
+            continue;
+        }
+        let start = c;
+        while c < counts.len() && counts[c] >= need {
+            c += 1;
+        }
+        if c - start <= 12 {
+            runs.push((start, c));
+        }
+    }
+    runs
 }
 
 /// Matches detected ticks to the spec's minor ticks: each expected tick takes the nearest

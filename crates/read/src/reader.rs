@@ -445,7 +445,14 @@ impl Reader {
                 }
                 let mut map = self.rectify_by_rim(gray, &circle);
                 watch.lap(&mut t, "rim");
-                if let Some(mut ring) = self.ring_centre(image, gray, &circle, &map) {
+                if let Some(mut ring) = self.ring_centre(image, gray, &circle, &map)
+                    // A whole, clear rim outweighs a ring centre far from it: a scale printed
+                    // on a sector only (a square meter's arc) pulls the ring's search off.
+                    && !(circle.support >= CLEAR_RIM_SUPPORT
+                        && (ring.center_px[0] - circle.center_px[0])
+                            .hypot(ring.center_px[1] - circle.center_px[1])
+                            > MAX_RING_RIM_APART * circle.radius_px)
+                {
                     // The printed ring is concentric with the dial's rim: far apart, one
                     // of the two is something else (a housing's edge, a shadow's).
                     let apart_from = |ring: &crate::ring::RingCentre, c: [f64; 2]| {
@@ -1315,6 +1322,10 @@ const TICK_BAND_SCALES: usize = 14;
 
 /// Major ticks are told from minor ones by length only when longer by this factor.
 const MAJOR_TICK_LONGER: f64 = 1.3;
+
+/// Support of a rim circle whole and clear enough to be kept against a printed ring's
+/// centre far from it.
+const CLEAR_RIM_SUPPORT: f64 = 0.9;
 
 /// Circles tried as the dial's rim for a narrow pointer read without a template.
 const DIAL_HYPOTHESES: usize = 4;

@@ -603,9 +603,9 @@ impl Reader {
             watch.lap(&mut t, "scale");
         }
 
-        // Nor does a round rim show how the gauge is turned on its mount (its roll), which
-        // the printed scale does where its ticks can be told apart; a wide pointer's own
-        // scatter term holds its dials' (calibrated on the real crops).
+        // Without a homography, a round rim does not show how the gauge is turned on its
+        // mount (its roll); the printed scale does where its ticks can be told apart. A wide
+        // pointer's own scatter term holds its dials' (calibrated on the real crops).
         let mut roll_sigma_deg = 0.0;
         if ev.method != Some("template") && !wide_colour_pointer {
             roll_sigma_deg = MOUNTING_ROLL_SIGMA_DEG;
@@ -665,9 +665,6 @@ impl Reader {
         } else {
             0.0
         };
-        // Nor does a round rim show how the gauge is turned on its mount (its roll); a
-        // wide pointer's own scatter term holds its dials' (calibrated on the real crops).
-
         let sigma_deg = (found.sigma_deg.powi(2)
             + tick_sigma_deg.powi(2)
             + homography_sigma_deg.powi(2)

@@ -445,20 +445,17 @@ impl Reader {
                 }
                 let mut map = self.rectify_by_rim(gray, &circle);
                 watch.lap(&mut t, "rim");
+                // The printed ring is concentric with the dial's rim: far apart, one of the
+                // two is something else (a housing's edge, a shadow's).
+                let apart_from = |ring: &crate::ring::RingCentre, c: [f64; 2]| {
+                    (ring.center_px[0] - c[0]).hypot(ring.center_px[1] - c[1]) / circle.radius_px
+                };
                 if let Some(mut ring) = self.ring_centre(image, gray, &circle, &map)
                     // A whole, clear rim outweighs a ring centre far from it: a scale printed
                     // on a sector only (a square meter's arc) pulls the ring's search off.
                     && !(circle.support >= CLEAR_RIM_SUPPORT
-                        && (ring.center_px[0] - circle.center_px[0])
-                            .hypot(ring.center_px[1] - circle.center_px[1])
-                            > MAX_RING_RIM_APART * circle.radius_px)
+                        && apart_from(&ring, circle.center_px) > MAX_RING_RIM_APART)
                 {
-                    // The printed ring is concentric with the dial's rim: far apart, one
-                    // of the two is something else (a housing's edge, a shadow's).
-                    let apart_from = |ring: &crate::ring::RingCentre, c: [f64; 2]| {
-                        (ring.center_px[0] - c[0]).hypot(ring.center_px[1] - c[1])
-                            / circle.radius_px
-                    };
                     let mut apart = apart_from(&ring, circle.center_px);
                     if ev.method == Some("rim-geometry") && apart > MAX_RING_RIM_APART {
                         // The ring is the better of the two (simulated views: its centre
@@ -1299,8 +1296,8 @@ const HUB_REACH: f64 = 0.45;
 /// gauge mounted up to 3 degrees off level either way (as the simulator places them),
 /// uniform. Read from the rim alone it is an error of the pointer's angle; on 700 unseen-
 /// design views read without a template it was the largest one left (median error 1.5
-/// degrees with the pivot within a pixel; 60 % within two standard deviations without it,
-/// 93 % with it).
+/// degrees with the pivot within a pixel; 60 % of the errors within two standard
+/// deviations without it, 95.5 % with it and the scale's turn where its ticks gave it).
 const MOUNTING_ROLL_SIGMA_DEG: f64 = 1.73;
 
 /// The scale's turn is sought within this many degrees either way: a mount's roll (up to

@@ -265,24 +265,23 @@ pub fn scale_roll(
     };
     let trial = (tolerance / 4.0).max(0.02);
     let n = (max_roll_deg / trial).ceil() as i64;
-    // (turn, minor ticks matched, score)
-    let scores: Vec<(f64, usize, f64)> = (-n..=n)
+    // (turn, score)
+    let scores: Vec<(f64, f64)> = (-n..=n)
         .map(|i| {
             let roll = i as f64 * trial;
-            let m = matches(&expected, minor, roll);
             let score = closeness(&expected, minor, roll)
                 + MAJOR_WEIGHT * closeness(&expected_major, major, roll);
-            (roll, m, score)
+            (roll, score)
         })
         .collect();
-    let &(best_roll, best_matched, best) = scores.iter().max_by(|a, b| a.2.total_cmp(&b.2))?;
-    if (best_matched as f64) < min_share * expected.len() as f64 {
+    let &(best_roll, best) = scores.iter().max_by(|a, b| a.1.total_cmp(&b.1))?;
+    if (matches(&expected, minor, best_roll) as f64) < min_share * expected.len() as f64 {
         return None;
     }
     let rival = scores
         .iter()
         .filter(|c| (c.0 - best_roll).abs() >= step / 3.0)
-        .map(|c| c.2)
+        .map(|c| c.1)
         .fold(0.0, f64::max);
     if rival > UNIQUE_SHARE * best {
         return None;

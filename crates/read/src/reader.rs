@@ -574,7 +574,12 @@ impl Reader {
             let tick_polar = sample_polar(image, &map, angle - span, tstep, tcols, &tick_radii);
             let tick_width_deg = (f.minor_tick_width_mm / r_outer).to_degrees();
             let bg = (tick_width_deg * 3.0).max(div_deg * 0.4).min(div_deg * 0.8);
-            let detected = detect_ticks(&tick_polar, self.tick_contrast, bg);
+            let detected = detect_ticks(
+                &tick_polar,
+                self.tick_contrast,
+                bg,
+                SHARP_TICK_COLUMNS * tstep,
+            );
             let fit = match_ticks(spec, &detected, 0.35);
             let corr = correct_with_ticks(
                 spec,
@@ -784,6 +789,19 @@ impl Reader {
             spec.sweep_deg() / ((spec.scale.max - spec.scale.min) / spec.scale.minor_division);
         let tick_width_deg = (f.minor_tick_width_mm / r_outer).to_degrees();
         let bg = (tick_width_deg * 3.0).max(div_deg * 0.4).min(div_deg * 0.8);
+        // A tick is as wide as the spec draws it plus the blur of a lens and a sensor; a
+        // wider run is an arc, a band or a numeral (and never more than half a division).
+        let r_px = [0.0, 90.0, 180.0, 270.0]
+            .iter()
+            .filter_map(|&a| {
+                let (o, e) = (map.pixel(a, 0.0)?, map.pixel(a, r_outer)?);
+                Some((e[0] - o[0]).hypot(e[1] - o[1]))
+            })
+            .sum::<f64>()
+            / 4.0;
+        let widest_mm = f.major_tick_width_mm.max(f.minor_tick_width_mm);
+        let widest_deg = ((widest_mm * r_px / r_outer + TICK_BLUR_PX) / r_px.max(1.0)).to_degrees();
+        let max_width = |step: f64| (SHARP_TICK_COLUMNS * step).max(widest_deg.min(div_deg * 0.5));
         // `k`: the face's true scale over the map's, for a rim that is not the face's own
         // (a bezel's outer edge makes the map's millimetres too large by a fifth).
         let polar_band = |k: f64, step: f64, from_mm: f64, to_mm: f64| {
@@ -799,7 +817,7 @@ impl Reader {
         let band = |k: f64, step: f64, from_mm: f64, to_mm: f64| -> Vec<f64> {
             let polar = polar_band(k, step, from_mm, to_mm);
             let hidden = pointer_width_deg.max(tick_width_deg) * 1.5;
-            detect_ticks(&polar, self.tick_contrast, bg)
+            detect_ticks(&polar, self.tick_contrast, bg, max_width(step))
                 .into_iter()
                 .filter(|&a| {
                     wrap_deg(a - pointer_deg).abs() > hidden
@@ -815,7 +833,10 @@ impl Reader {
             .map(|i| {
                 let k = TICK_BAND_SCALE_MIN + TICK_BAND_SCALE_STEP * i as f64;
                 let polar = polar_band(k, coarse, minor_len * 0.15, minor_len * 0.85);
-                (k, crate::scale::count_ticks(&polar, self.tick_contrast, bg))
+                (
+                    k,
+                    crate::scale::count_ticks(&polar, self.tick_contrast, bg, max_width(coarse)),
+                )
             })
             .max_by_key(|c| c.1)
             .map_or(1.0, |c| c.0);
@@ -1299,6 +1320,13 @@ const HUB_REACH: f64 = 0.45;
 /// degrees with the pivot within a pixel; 60 % of the errors within two standard
 /// deviations without it, 95.5 % with it and the scale's turn where its ticks gave it).
 const MOUNTING_ROLL_SIGMA_DEG: f64 = 1.73;
+
+/// The widest tick, in polar columns, of a sharp view sampled at the fine step (a view
+/// rectified onto the template); a blurred one's ticks may be wider (`TICK_BLUR_PX`).
+const SHARP_TICK_COLUMNS: f64 = 12.0;
+
+/// What a lens and a sensor add to a tick's drawn width, pixels.
+const TICK_BLUR_PX: f64 = 3.0;
 
 /// The scale's turn is sought within this many degrees either way: a mount's roll (up to
 /// 3) and what the rim's ellipse leaves of the view's.

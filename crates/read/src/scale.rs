@@ -22,16 +22,18 @@ pub struct TickFit {
 /// Locates tick marks in `polar`, which samples the tick band: columns where most of the
 /// band is tick-like form a tick; its position is the mean column of its Zhang-Suen
 /// skeleton (thinning shortens a stroke by about its width at the ends, so the skeleton
-/// places the tick but the binary image decides that there is one).
+/// places the tick but the binary image decides that there is one). A run of tick-like
+/// columns wider than `max_width_deg` is an arc or a band, not a tick.
 pub fn detect_ticks(
     polar: &PolarImage,
     contrast: PointerContrast,
     background_deg: f64,
+    max_width_deg: f64,
 ) -> Vec<f64> {
     let binary = tick_pixels(polar, contrast, background_deg);
     let skeleton = zhang_suen(&binary).column_counts();
     let mut ticks = Vec::new();
-    for (start, c) in tick_runs(&binary, polar.rows()) {
+    for (start, c) in tick_runs(&binary, polar.rows(), max_columns(polar, max_width_deg)) {
         let (mut weight, mut sum) = (0.0, 0.0);
         for (col, &n) in skeleton.iter().enumerate().take(c).skip(start) {
             weight += n as f64;
@@ -50,8 +52,18 @@ pub fn detect_ticks(
 
 /// How many ticks [`detect_ticks`] would find in `polar`, without placing them (no
 /// thinning): for comparing bands.
-pub fn count_ticks(polar: &PolarImage, contrast: PointerContrast, background_deg: f64) -> usize {
-    tick_runs(&tick_pixels(polar, contrast, background_deg), polar.rows()).len()
+pub fn count_ticks(
+    polar: &PolarImage,
+    contrast: PointerContrast,
+    background_deg: f64,
+    max_width_deg: f64,
+) -> usize {
+    let binary = tick_pixels(polar, contrast, background_deg);
+    tick_runs(&binary, polar.rows(), max_columns(polar, max_width_deg)).len()
+}
+
+fn max_columns(polar: &PolarImage, max_width_deg: f64) -> usize {
+    (max_width_deg / polar.step_deg).round().max(1.0) as usize
 }
 
 fn tick_pixels(polar: &PolarImage, contrast: PointerContrast, background_deg: f64) -> BinaryImage {
@@ -63,9 +75,9 @@ fn tick_pixels(polar: &PolarImage, contrast: PointerContrast, background_deg: f6
     }
 }
 
-/// Column runs `[start, end)` where most of the band is tick-like, narrow enough to be a
-/// tick (a long run is an arc or band).
-fn tick_runs(binary: &BinaryImage, rows: usize) -> Vec<(usize, usize)> {
+/// Column runs `[start, end)` where most of the band is tick-like, at most `max_columns`
+/// wide.
+fn tick_runs(binary: &BinaryImage, rows: usize, max_columns: usize) -> Vec<(usize, usize)> {
     let counts = binary.column_counts();
     let need = (rows as f64 * 0.6).ceil() as usize;
     let mut runs = Vec::new();
@@ -79,7 +91,7 @@ fn tick_runs(binary: &BinaryImage, rows: usize) -> Vec<(usize, usize)> {
         while c < counts.len() && counts[c] >= need {
             c += 1;
         }
-        if c - start <= 12 {
+        if c - start <= max_columns {
             runs.push((start, c));
         }
     }
@@ -216,12 +228,13 @@ pub struct ScaleRoll {
 
 /// The turn within `max_roll_deg` either way that best brings the spec's minor ticks onto
 /// the `minor` ticks detected and its major ticks onto the `major` ones (ticks detected
-/// reaching as far as a major tick's length), each within a fifth of a division, refined
+/// reaching as far as a major tick's length), each within a fifth of a division (at most
+/// [`MAX_TOLERANCE_DEG`]), refined
 /// by the mean offset of the minor ticks matched. A scale is periodic: turned by a whole
 /// division it still matches all but an end tick, and only its major ticks tell the two
 /// turns apart. `None` unless the best turn matches at least `min_share` of the spec's
-/// minor ticks and every turn a third of a division or more away scores at most
-/// `UNIQUE_SHARE` of it.
+/// minor ticks, lies inside the search (not at its end) and every turn a third of a
+/// division or more away scores at most `UNIQUE_SHARE` of it.
 pub fn scale_roll(
     spec: &GaugeSpec,
     minor: &[f64],
@@ -237,11 +250,34 @@ pub fn scale_roll(
     };
     let expected = angles(spec.minor_tick_values());
     let expected_major = angles(spec.major_tick_values());
-    if expected.len() < 3 || minor.is_empty() {
+    turn_onto(
+        &expected,
+        &expected_major,
+        minor,
+        major,
+        spec.sweep_deg(),
+        max_roll_deg,
+        min_share,
+    )
+}
+
+/// [`scale_roll`] for one set of expected ticks (`expected`, spread evenly over
+/// `sweep_deg`) and the subset `expected_major` of them that the `major` detections are
+/// matched to.
+fn turn_onto(
+    expected: &[f64],
+    expected_major: &[f64],
+    minor: &[f64],
+    major: &[f64],
+    sweep_deg: f64,
+    max_roll_deg: f64,
+    min_share: f64,
+) -> Option<ScaleRoll> {
+    if expected.len() < MIN_ROLL_TICKS || minor.is_empty() {
         return None;
     }
-    let step = spec.sweep_deg() / (expected.len() - 1).max(1) as f64;
-    let tolerance = step * 0.2;
+    let step = sweep_deg / (expected.len() - 1) as f64;
+    let tolerance = (step * 0.2).min(MAX_TOLERANCE_DEG);
     let nearest = |detected: &[f64], a: f64| {
         detected
             .iter()
@@ -269,13 +305,18 @@ pub fn scale_roll(
     let scores: Vec<(f64, f64)> = (-n..=n)
         .map(|i| {
             let roll = i as f64 * trial;
-            let score = closeness(&expected, minor, roll)
-                + MAJOR_WEIGHT * closeness(&expected_major, major, roll);
+            let score = closeness(expected, minor, roll)
+                + MAJOR_WEIGHT * closeness(expected_major, major, roll);
             (roll, score)
         })
         .collect();
     let &(best_roll, best) = scores.iter().max_by(|a, b| a.1.total_cmp(&b.1))?;
-    if (matches(&expected, minor, best_roll) as f64) < min_share * expected.len() as f64 {
+    // A best turn at the end of the search is no peak: the scale may be turned further.
+    if best_roll.abs() >= n as f64 * trial - trial * 0.5 {
+        return None;
+    }
+    let matched = matches(expected, minor, best_roll);
+    if matched < MIN_ROLL_TICKS || (matched as f64) < min_share * expected.len() as f64 {
         return None;
     }
     let rival = scores
@@ -286,20 +327,111 @@ pub fn scale_roll(
     if rival > UNIQUE_SHARE * best {
         return None;
     }
-    let offsets: Vec<f64> = expected
+    // (spec angle, offset) of each matched tick.
+    let offsets: Vec<(f64, f64)> = expected
         .iter()
-        .map(|&e| nearest(minor, e + best_roll) + best_roll)
-        .filter(|o| (o - best_roll).abs() <= tolerance)
+        .map(|&e| (e, nearest(minor, e + best_roll) + best_roll))
+        .filter(|(_, o)| (o - best_roll).abs() <= tolerance)
         .collect();
-    let m = offsets.len() as f64;
-    let mean = offsets.iter().sum::<f64>() / m;
-    let spread = (offsets.iter().map(|o| (o - mean).powi(2)).sum::<f64>() / m).sqrt();
+    let (roll_deg, sigma_deg, matched) = if sweep_deg >= 180.0 && offsets.len() >= 8 {
+        // Matched again about the fitted curve: ticks the pivot's error moved beyond the
+        // tolerance of a constant turn join the fit.
+        let mut fit = roll_beside_pivot_error(&offsets);
+        let mut used = offsets.len();
+        for _ in 0..PIVOT_FIT_ROUNDS {
+            let around: Vec<(f64, f64)> = expected
+                .iter()
+                .map(|&e| {
+                    let model = fit.at(e);
+                    (e, nearest(minor, e + model) + model, model)
+                })
+                .filter(|(_, o, model)| (o - model).abs() <= tolerance)
+                .map(|(e, o, _)| (e, o))
+                .collect();
+            if around.len() < 8 {
+                break;
+            }
+            fit = roll_beside_pivot_error(&around);
+            used = around.len();
+        }
+        (fit.roll_deg, fit.sigma_deg, used)
+    } else {
+        let m = offsets.len() as f64;
+        let mean = offsets.iter().map(|o| o.1).sum::<f64>() / m;
+        let spread = (offsets.iter().map(|o| (o.1 - mean).powi(2)).sum::<f64>() / m).sqrt();
+        (mean, spread / m.sqrt(), offsets.len())
+    };
     Some(ScaleRoll {
-        roll_deg: mean,
-        sigma_deg: spread / m.sqrt(),
-        matched: offsets.len(),
+        roll_deg,
+        sigma_deg,
+        matched,
     })
 }
+
+/// Tick offsets fitted as a turn and a pivot's error ([`roll_beside_pivot_error`]).
+struct PivotFit {
+    roll_deg: f64,
+    sigma_deg: f64,
+    cos_deg: f64,
+    sin_deg: f64,
+}
+
+impl PivotFit {
+    /// The fitted offset of a tick at `angle_deg`.
+    fn at(&self, angle_deg: f64) -> f64 {
+        let t = angle_deg.to_radians();
+        self.roll_deg + self.cos_deg * t.cos() + self.sin_deg * t.sin()
+    }
+}
+
+/// The turn common to all the `(angle, offset)` pairs when the pivot they were measured
+/// about is off: a pivot `d` from the true one shifts a tick at angle `t` on a ring of
+/// radius `r` by about `d/r sin(t - phi)`, so the offsets are fitted as `roll + a cos t +
+/// b sin t` by least squares (the pointer's direction, fitted along its length, does not
+/// carry that term). The roll's standard error is from the residuals.
+fn roll_beside_pivot_error(offsets: &[(f64, f64)]) -> PivotFit {
+    use nalgebra::{Matrix3, Vector3};
+    let row = |t: f64| Vector3::new(1.0, t.to_radians().cos(), t.to_radians().sin());
+    let mut normal = Matrix3::zeros();
+    let mut rhs = Vector3::zeros();
+    for &(t, o) in offsets {
+        let x = row(t);
+        normal += x * x.transpose();
+        rhs += x * o;
+    }
+    let m = offsets.len() as f64;
+    let Some(inverse) = normal.try_inverse() else {
+        return PivotFit {
+            roll_deg: offsets.iter().map(|o| o.1).sum::<f64>() / m,
+            sigma_deg: f64::INFINITY,
+            cos_deg: 0.0,
+            sin_deg: 0.0,
+        };
+    };
+    let coef = inverse * rhs;
+    let rss: f64 = offsets
+        .iter()
+        .map(|&(t, o)| (o - row(t).dot(&coef)).powi(2))
+        .sum();
+    PivotFit {
+        roll_deg: coef[0],
+        sigma_deg: (rss / (m - 3.0) * inverse[(0, 0)]).sqrt(),
+        cos_deg: coef[1],
+        sin_deg: coef[2],
+    }
+}
+
+/// How many times the ticks are matched again about the fitted offsets.
+const PIVOT_FIT_ROUNDS: usize = 2;
+
+/// The farthest a detected tick may lie from a spec tick (turned) and still match it, in
+/// [`scale_roll`]: a tick is found to a few tenths of a degree, and on a scale of wide
+/// divisions a fifth of one would let marks that are not ticks (numerals, the pointer's
+/// hub) match by chance.
+const MAX_TOLERANCE_DEG: f64 = 1.5;
+
+/// The fewest ticks a turn is found from.
+const MIN_ROLL_TICKS: usize = 4;
 
 /// Weight of a matched major tick against a minor one in [`scale_roll`].
 const MAJOR_WEIGHT: f64 = 3.0;
@@ -375,6 +507,91 @@ mod tests {
         // Within a third of a division the turn is unique again.
         let roll = scale_roll(&spec, &detected, &[], 3.0, 0.3).expect("a turn");
         assert!((roll.roll_deg - 1.0).abs() < 1e-9, "{roll:?}");
+    }
+
+    /// A tick band of `rows` radii with dark ticks `width_deg` wide at `centres`, on a
+    /// light face, sampled every `step_deg` over the whole turn.
+    fn band(centres: &[f64], width_deg: f64, step_deg: f64) -> PolarImage {
+        let columns = (360.0 / step_deg).round() as usize;
+        let rows = 6;
+        let mut samples = Vec::with_capacity(rows * columns);
+        for _ in 0..rows {
+            for c in 0..columns {
+                let a = -180.0 + c as f64 * step_deg;
+                let on = centres
+                    .iter()
+                    .any(|&t| wrap_deg(a - t).abs() <= width_deg / 2.0);
+                let v = if on { 0.1 } else { 0.9 };
+                samples.push(Some([v; 3]));
+            }
+        }
+        PolarImage {
+            start_deg: -180.0,
+            step_deg,
+            columns,
+            radii_mm: (0..rows).map(|r| 20.0 - r as f64 * 0.2).collect(),
+            samples,
+        }
+    }
+
+    #[test]
+    fn ticks_blurred_wider_than_a_fixed_column_count_are_found_by_their_angle() {
+        // 3 deg wide ticks every 10 deg, sampled at 0.1 deg: 31 columns each.
+        let centres: Vec<f64> = (0..36).map(|i| -175.0 + 10.0 * i as f64).collect();
+        let polar = band(&centres, 3.0, 0.1);
+        let found = detect_ticks(&polar, PointerContrast::Dark, 4.0, 4.0);
+        assert_eq!(found.len(), 36);
+        for (f, c) in found.iter().zip(&centres) {
+            assert!(wrap_deg(f - c).abs() < 0.1, "{f} vs {c}");
+        }
+        assert_eq!(count_ticks(&polar, PointerContrast::Dark, 4.0, 4.0), 36);
+        // The same marks are bands, not ticks, where a tick may be 1.2 deg wide at most.
+        assert!(detect_ticks(&polar, PointerContrast::Dark, 4.0, 1.2).is_empty());
+    }
+
+    #[test]
+    fn a_turn_at_the_end_of_the_search_is_refused() {
+        let spec = spec();
+        let seen = |values: Vec<f64>| -> Vec<f64> {
+            values
+                .iter()
+                .map(|&v| spec.angle_from_value(v).unwrap() + 4.0)
+                .collect()
+        };
+        let (minor, major) = (
+            seen(spec.minor_tick_values()),
+            seen(spec.major_tick_values()),
+        );
+        let roll = scale_roll(&spec, &minor, &major, 5.0, 0.3).expect("a turn");
+        assert!((roll.roll_deg - 4.0).abs() < 1e-9, "{roll:?}");
+        // Searched within 3.5 deg, the best turn is the search's end, not a peak.
+        assert_eq!(scale_roll(&spec, &minor, &major, 3.5, 0.3), None);
+    }
+
+    #[test]
+    fn the_turn_is_told_from_a_pivot_error() {
+        // paper-type3's scale sweeps 270 deg. Its ticks are seen turned by 1.2 deg and
+        // measured about a pivot off the true one, which adds 0.9 sin(t - 40 deg).
+        let spec = spec();
+        let seen = |values: Vec<f64>| -> Vec<f64> {
+            values
+                .iter()
+                .map(|&v| {
+                    let t = spec.angle_from_value(v).unwrap();
+                    t + 1.2 + 0.9 * (t - 40.0).to_radians().sin()
+                })
+                .collect()
+        };
+        let roll = scale_roll(
+            &spec,
+            &seen(spec.minor_tick_values()),
+            &seen(spec.major_tick_values()),
+            5.0,
+            0.3,
+        )
+        .expect("a turn");
+        assert!((roll.roll_deg - 1.2).abs() < 0.02, "{roll:?}");
+        assert!(roll.matched >= 45, "{roll:?}");
     }
 
     #[test]

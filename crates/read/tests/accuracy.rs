@@ -267,6 +267,7 @@ fn unseen_designs_without_template_are_read_or_said_unread() {
     use gaugebot_gauge::spec::Template;
     use gaugebot_sim::DesignFamily;
     use gaugebot_sim::design::random_design;
+    let mut total_ok = 0;
     for (family, min_read) in [(DesignFamily::DarkFace, 9), (DesignFamily::Thermometer, 9)] {
         let f_idx = DesignFamily::ALL.iter().position(|f| *f == family).unwrap() as u64;
         let mut t = Tally {
@@ -275,6 +276,7 @@ fn unseen_designs_without_template_are_read_or_said_unread() {
             wrong_but_ok: 0,
         };
         let mut within_two_sigma = 0;
+        let mut ok = 0;
         for i in 0..10u64 {
             let seed = 2026 ^ (8 << 40 | f_idx << 32 | i);
             let mut rng = gaugebot_sim::rng::Rng::new(seed);
@@ -302,6 +304,9 @@ fn unseen_designs_without_template_are_read_or_said_unread() {
                     if status == Status::Ok && e > 1.0 {
                         t.wrong_but_ok += 1;
                     }
+                    if status == Status::Ok {
+                        ok += 1;
+                    }
                     if (v - truth).abs() <= 2.0 * r.uncertainty.unwrap_or(0.0) {
                         within_two_sigma += 1;
                     }
@@ -317,7 +322,7 @@ fn unseen_designs_without_template_are_read_or_said_unread() {
             family.name()
         );
         eprintln!(
-            "{}: {} read, {} unread, mean error {:.3} divisions, {within_two_sigma} within two sigma",
+            "{}: {} read ({ok} ok), {} unread, mean error {:.3} divisions, {within_two_sigma} within two sigma",
             family.name(),
             t.errors_div.len(),
             t.unread,
@@ -331,5 +336,9 @@ fn unseen_designs_without_template_are_read_or_said_unread() {
             t.errors_div.len()
         );
         assert!(mean(&t.errors_div) < 0.6, "{}", family.name());
+        total_ok += ok;
     }
+    // `ok` needs the scale's turn, found from its ticks (5 of the 20 before ticks blurred
+    // wider than a sharp template's were found, 9 with them).
+    assert!(total_ok >= 8, "{total_ok} ok");
 }

@@ -331,7 +331,11 @@ impl Reader {
             }
             None => return Reading::unread(unit, "no dial found (no circle in the image)", t, ev),
         };
-        self.read_dial(image, &gray, &circle, t, ev, watch).0
+        let rim = Rim {
+            circle,
+            keep_centre: false,
+        };
+        self.read_dial(image, &gray, &rim, t, ev, watch).reading
     }
 
     /// A dial read without a template and with a narrow pointer, tried about each of the
@@ -367,21 +371,34 @@ impl Reader {
                 continue;
             }
             tried.push(circle);
-            let (mut reading, doubted) = self.read_dial(
-                image,
-                gray,
-                &circle,
-                Timings::default(),
-                ev.clone(),
-                Stopwatch::start(),
-            );
-            reading.evidence.dial_hypothesis = Some(tried.len());
-            for (stage, ms) in &reading.timings_ms.0 {
-                t.add(stage, *ms);
-            }
-            let r = rank(&reading, doubted);
-            if best.as_ref().is_none_or(|b| r > b.1) {
-                best = Some((reading, r));
+            // About the printed ring's centre where it lies far from the rim's, and if that
+            // fails, about the rim's own: a scale printed on a sector pulls the ring's
+            // search off, and a shadow's or housing's circle the rim's.
+            for keep_rim_centre in [false, true] {
+                let rim = Rim {
+                    circle,
+                    keep_centre: keep_rim_centre,
+                };
+                let attempt = self.read_dial(
+                    image,
+                    gray,
+                    &rim,
+                    Timings::default(),
+                    ev.clone(),
+                    Stopwatch::start(),
+                );
+                let mut reading = attempt.reading;
+                reading.evidence.dial_hypothesis = Some(tried.len());
+                for (stage, ms) in &reading.timings_ms.0 {
+                    t.add(stage, *ms);
+                }
+                let r = rank(&reading, attempt.doubted);
+                if best.as_ref().is_none_or(|b| r > b.1) {
+                    best = Some((reading, r));
+                }
+                if r >= 2 || !attempt.ring_far {
+                    break;
+                }
             }
             if best.as_ref().is_some_and(|b| b.1 >= 2) {
                 break;
@@ -396,25 +413,27 @@ impl Reader {
         }
     }
 
-    /// Reads the dial whose rim is near `circle`: its front view, pointer, value and status,
-    /// and whether the geometry found doubts that `circle` is the dial's rim (see
+    /// Reads the dial whose rim is near `rim.circle`: its front view, pointer, value and
+    /// status, and whether the geometry found doubts that the circle is the dial's rim (see
     /// [`Self::read_dial_hypotheses`]).
     fn read_dial(
         &self,
         image: &RgbImage,
         gray: &GrayF32,
-        circle: &crate::dial::Circle,
+        rim: &Rim,
         mut t: Timings,
         mut ev: Evidence,
         mut watch: Stopwatch,
-    ) -> (Reading, bool) {
+    ) -> DialAttempt {
         let unit = self.spec.unit.as_str();
         let wide_colour_pointer = self.wide_colour_pointer();
-        let circle = *circle;
+        let circle = rim.circle;
         ev.dial_circle_px = Some([circle.center_px[0], circle.center_px[1], circle.radius_px]);
         let mut reasons: Vec<String> = Vec::new();
         // Whether the rim, ring or hub found argue against this being the dial's centre.
         let mut dial_doubted = false;
+        // Whether the printed ring's centre, far from the rim's, moved the pivot.
+        let mut ring_far = false;
 
         let mut map = match &self.template {
             Some(template) => {
@@ -453,10 +472,11 @@ impl Reader {
                 if let Some(mut ring) = self.ring_centre(image, gray, &circle, &map)
                     // A whole, clear rim outweighs a ring centre far from it: a scale printed
                     // on a sector only (a square meter's arc) pulls the ring's search off.
-                    && !(circle.support >= CLEAR_RIM_SUPPORT
+                    && !((rim.keep_centre || circle.support >= CLEAR_RIM_SUPPORT)
                         && apart_from(&ring, circle.center_px) > MAX_RING_RIM_APART)
                 {
                     let mut apart = apart_from(&ring, circle.center_px);
+                    ring_far = apart > MAX_RING_RIM_APART;
                     if ev.method == Some("rim-geometry") && apart > MAX_RING_RIM_APART {
                         // The ring is the better of the two (simulated views: its centre
                         // within 0.1 of the radius, the circle's 0.16-0.55 off): seek the
@@ -548,7 +568,13 @@ impl Reader {
         let center_px = map.image_from_face_mm.apply([0.0, 0.0]);
         let found = match found {
             Ok(f) => f,
-            Err(reason) => return (Reading::unread(unit, reason, t, ev), dial_doubted),
+            Err(reason) => {
+                return DialAttempt {
+                    reading: Reading::unread(unit, reason, t, ev),
+                    doubted: dial_doubted,
+                    ring_far,
+                };
+            }
         };
         ev.pointer_scores = Some([found.score, found.second_score]);
         let angle = found.angle_deg;
@@ -636,15 +662,16 @@ impl Reader {
                         spec.scale.max
                     }
                 } else {
-                    return (
-                        Reading::unread(
+                    return DialAttempt {
+                        reading: Reading::unread(
                             unit,
                             format!("pointer at {scale_angle:.1} deg lies outside the scale"),
                             t,
                             ev,
                         ),
-                        dial_doubted,
-                    );
+                        doubted: dial_doubted,
+                        ring_far,
+                    };
                 }
             }
         };
@@ -676,6 +703,8 @@ impl Reader {
         .sqrt();
         let uncertainty = sigma_deg * slope;
         if second >= self.options.ambiguity_ratio * best_score {
+            // Two pointers about one pivot: no reading to prefer this circle's for.
+            dial_doubted = true;
             let other = found.second_angle_deg.unwrap_or(f64::NAN);
             reasons.push(format!(
                 "two pointer candidates, at {:.1} and {:.1} deg",
@@ -709,7 +738,11 @@ impl Reader {
             timings_ms: t,
             evidence: ev,
         };
-        (reading, dial_doubted)
+        DialAttempt {
+            reading,
+            doubted: dial_doubted,
+            ring_far,
+        }
     }
 
     /// The pivot of a dial read without a template: the centre of its printed ring of ticks
@@ -1264,6 +1297,22 @@ fn hub_candidates(
         })
         .filter(|c| (c.center_px[0] - pivot[0]).hypot(c.center_px[1] - pivot[1]) <= reach)
         .collect()
+}
+
+/// A circle taken for the dial's rim ([`Reader::read_dial`]).
+struct Rim {
+    circle: crate::dial::Circle,
+    /// Keep the circle's centre for the pivot even where the printed ring's lies far off.
+    keep_centre: bool,
+}
+
+/// One reading of a dial about one rim circle ([`Reader::read_dial`]).
+struct DialAttempt {
+    reading: Reading,
+    /// The rim, printed ring or hub found argue against the circle being the dial's rim.
+    doubted: bool,
+    /// The printed ring's centre, far from the rim's, moved the pivot.
+    ring_far: bool,
 }
 
 /// The pointer found about the best of the pivots tried.

@@ -257,18 +257,25 @@ fn a_small_dial_without_template_is_located_in_a_zoomed_view() {
     assert_eq!(wrong_ok, 0, "{summary}");
 }
 
-/// Random designs of two families, each read from its own spec with the template taken
+/// Random designs of three families, each read from its own spec with the template taken
 /// away (the path of a user's gauge that no template fits): light pointers on dark faces
 /// (5 of these 10 were unread before pointers were also sought by brightness and about
-/// their hubs) and thermometers (8 of 10 read before). Read or said unread, never wrong
-/// with `ok`. The views are those of `gaugebot bench read`'s unseen-designs cells.
+/// their hubs), thermometers (8 of 10 read before) and square meters (a scale printed on a
+/// sector, often under the bezel's shadow). Read or said unread, never wrong with `ok`. The views are those of `gaugebot bench read`'s unseen-designs cells.
 #[test]
 fn unseen_designs_without_template_are_read_or_said_unread() {
     use gaugebot_gauge::spec::Template;
     use gaugebot_sim::DesignFamily;
     use gaugebot_sim::design::random_design;
-    let mut total_ok = 0;
-    for (family, min_read) in [(DesignFamily::DarkFace, 9), (DesignFamily::Thermometer, 9)] {
+    // (family, fewest read, fewest `ok`): `ok` needs the scale's turn, found from its ticks
+    // (dark-face and thermometer: 3 and 2 `ok` before ticks blurred wider than a sharp
+    // template's were found, 5 and 4 with them); 2 of the square meters were unread before
+    // the rim's own centre was tried where the printed ring's pulled the pivot off.
+    for (family, min_read, min_ok) in [
+        (DesignFamily::DarkFace, 9, 4),
+        (DesignFamily::Thermometer, 9, 3),
+        (DesignFamily::SquareMeter, 9, 4),
+    ] {
         let f_idx = DesignFamily::ALL.iter().position(|f| *f == family).unwrap() as u64;
         let mut t = Tally {
             errors_div: Vec::new(),
@@ -336,9 +343,6 @@ fn unseen_designs_without_template_are_read_or_said_unread() {
             t.errors_div.len()
         );
         assert!(mean(&t.errors_div) < 0.6, "{}", family.name());
-        total_ok += ok;
+        assert!(ok >= min_ok, "{}: {ok} ok", family.name());
     }
-    // `ok` needs the scale's turn, found from its ticks (5 of the 20 before ticks blurred
-    // wider than a sharp template's were found, 9 with them).
-    assert!(total_ok >= 8, "{total_ok} ok");
 }

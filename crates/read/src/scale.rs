@@ -234,7 +234,8 @@ pub struct ScaleRoll {
 /// division it still matches all but an end tick, and only its major ticks tell the two
 /// turns apart. `None` unless the best turn matches at least `min_share` of the spec's
 /// minor ticks, lies inside the search (not at its end) and every turn a third of a
-/// division or more away scores at most `UNIQUE_SHARE` of it.
+/// division or more away scores at most `UNIQUE_SHARE` of it, or the scale's ends tell the
+/// two apart ([`ends_decide`]).
 pub fn scale_roll(
     spec: &GaugeSpec,
     minor: &[f64],
@@ -319,12 +320,13 @@ fn turn_onto(
     if matched < MIN_ROLL_TICKS || (matched as f64) < min_share * expected.len() as f64 {
         return None;
     }
-    let rival = scores
+    let (rival_roll, rival) = scores
         .iter()
         .filter(|c| (c.0 - best_roll).abs() >= step / 3.0)
-        .map(|c| c.1)
-        .fold(0.0, f64::max);
-    if rival > UNIQUE_SHARE * best {
+        .fold((f64::NAN, 0.0), |r, c| if c.1 > r.1 { *c } else { r });
+    if rival > UNIQUE_SHARE * best
+        && !ends_decide(expected, minor, sweep_deg, tolerance, best_roll, rival_roll)
+    {
         return None;
     }
     // (spec angle, offset) of each matched tick.
@@ -366,6 +368,36 @@ fn turn_onto(
         sigma_deg,
         matched,
     })
+}
+
+/// Whether the scale's ends tell `best` from `rival`, turns a whole division or so apart
+/// that match the same ticks but one: at the right turn both end ticks are seen and no tick
+/// a division beyond either end, while the wrong turn puts one of its ticks beyond an end
+/// onto a real end tick. A scale all round has no ends.
+fn ends_decide(
+    expected: &[f64],
+    detected: &[f64],
+    sweep_deg: f64,
+    tolerance: f64,
+    best: f64,
+    rival: f64,
+) -> bool {
+    let n = expected.len();
+    if n < 2 || !rival.is_finite() {
+        return false;
+    }
+    let step = sweep_deg / (n - 1) as f64;
+    if sweep_deg > 360.0 - 1.5 * step {
+        return false;
+    }
+    let seen = |a: f64| detected.iter().any(|&d| wrap_deg(d - a).abs() <= tolerance);
+    let (first, last) = (expected[0], expected[n - 1]);
+    let before = first - (expected[1] - first);
+    let beyond = last + (last - expected[n - 2]);
+    let ends_seen = seen(first + best) && seen(last + best);
+    let beyond_empty = !seen(before + best) && !seen(beyond + best);
+    let rival_beyond = seen(before + rival) || seen(beyond + rival);
+    ends_seen && beyond_empty && rival_beyond
 }
 
 /// Tick offsets fitted as a turn and a pivot's error ([`roll_beside_pivot_error`]).
@@ -592,6 +624,23 @@ mod tests {
         .expect("a turn");
         assert!((roll.roll_deg - 1.2).abs() < 0.02, "{roll:?}");
         assert!(roll.matched >= 45, "{roll:?}");
+    }
+
+    #[test]
+    fn the_scale_ends_tell_a_turn_from_one_a_division_off() {
+        // Every minor tick seen, no major one told apart: turned by 1.35 deg, or by a
+        // division (5.4 deg) less, all but one tick match either way.
+        let spec = spec();
+        let mut detected: Vec<f64> = spec
+            .minor_tick_values()
+            .iter()
+            .map(|&v| spec.angle_from_value(v).unwrap() + 1.35)
+            .collect();
+        let roll = scale_roll(&spec, &detected, &[], 5.0, 0.3).expect("a turn");
+        assert!((roll.roll_deg - 1.35).abs() < 1e-9, "{roll:?}");
+        // With the last tick hidden (under the pointer), the ends cannot tell.
+        detected.pop();
+        assert_eq!(scale_roll(&spec, &detected, &[], 5.0, 0.3), None);
     }
 
     #[test]

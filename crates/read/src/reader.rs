@@ -469,10 +469,13 @@ impl Reader {
                 let apart_from = |ring: &crate::ring::RingCentre, c: [f64; 2]| {
                     (ring.center_px[0] - c[0]).hypot(ring.center_px[1] - c[1]) / circle.radius_px
                 };
-                if let Some(mut ring) = self.ring_centre(image, gray, &circle, &map)
+                // A rim kept for its own centre is tried only after its ring was found far
+                // from it (the same ring again: not sought).
+                if !rim.keep_centre
+                    && let Some(mut ring) = self.ring_centre(image, gray, &circle, &map)
                     // A whole, clear rim outweighs a ring centre far from it: a scale printed
                     // on a sector only (a square meter's arc) pulls the ring's search off.
-                    && !((rim.keep_centre || circle.support >= CLEAR_RIM_SUPPORT)
+                    && !(circle.support >= CLEAR_RIM_SUPPORT
                         && apart_from(&ring, circle.center_px) > MAX_RING_RIM_APART)
                 {
                     let mut apart = apart_from(&ring, circle.center_px);

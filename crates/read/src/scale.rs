@@ -479,6 +479,22 @@ mod tests {
         gaugebot_gauge::builtin("paper-type3").unwrap()
     }
 
+    /// The minor and major ticks of `spec` as a detector would see them: `seen(i, angle)`
+    /// gives where the `i`-th tick at the spec's `angle` is seen, or `None` if it is hidden.
+    fn ticks_seen(
+        spec: &GaugeSpec,
+        seen: impl Fn(usize, f64) -> Option<f64>,
+    ) -> (Vec<f64>, Vec<f64>) {
+        let at = |values: Vec<f64>| -> Vec<f64> {
+            values
+                .iter()
+                .enumerate()
+                .filter_map(|(i, &v)| seen(i, spec.angle_from_value(v).unwrap()))
+                .collect()
+        };
+        (at(spec.minor_tick_values()), at(spec.major_tick_values()))
+    }
+
     #[test]
     fn a_rotated_scale_is_corrected_by_its_ticks() {
         let spec = spec();
@@ -501,19 +517,10 @@ mod tests {
     #[test]
     fn the_scale_turn_is_found_from_its_ticks_among_stray_marks() {
         let spec = spec();
-        let seen = |values: Vec<f64>| -> Vec<f64> {
-            values
-                .iter()
-                .enumerate()
-                // A third of the ticks hidden, the rest seen 2.3 deg clockwise with jitter.
-                .filter(|(i, _)| i % 3 != 1)
-                .map(|(i, &v)| {
-                    spec.angle_from_value(v).unwrap() + 2.3 + 0.05 * ((i % 5) as f64 - 2.0)
-                })
-                .collect()
-        };
-        let mut minor = seen(spec.minor_tick_values());
-        let major = seen(spec.major_tick_values());
+        // A third of the ticks hidden, the rest seen 2.3 deg clockwise with jitter.
+        let (mut minor, major) = ticks_seen(&spec, |i, t| {
+            (i % 3 != 1).then(|| t + 2.3 + 0.05 * ((i % 5) as f64 - 2.0))
+        });
         // Numerals and a label's strokes taken for ticks.
         minor.extend([-150.0, -100.3, 12.7, 33.1, 170.0]);
         let roll = scale_roll(&spec, &minor, &major, 5.0, 0.3).expect("a turn");
@@ -584,16 +591,7 @@ mod tests {
     #[test]
     fn a_turn_at_the_end_of_the_search_is_refused() {
         let spec = spec();
-        let seen = |values: Vec<f64>| -> Vec<f64> {
-            values
-                .iter()
-                .map(|&v| spec.angle_from_value(v).unwrap() + 4.0)
-                .collect()
-        };
-        let (minor, major) = (
-            seen(spec.minor_tick_values()),
-            seen(spec.major_tick_values()),
-        );
+        let (minor, major) = ticks_seen(&spec, |_, t| Some(t + 4.0));
         let roll = scale_roll(&spec, &minor, &major, 5.0, 0.3).expect("a turn");
         assert!((roll.roll_deg - 4.0).abs() < 1e-9, "{roll:?}");
         // Searched within 3.5 deg, the best turn is the search's end, not a peak.
@@ -605,23 +603,10 @@ mod tests {
         // paper-type3's scale sweeps 270 deg. Its ticks are seen turned by 1.2 deg and
         // measured about a pivot off the true one, which adds 0.9 sin(t - 40 deg).
         let spec = spec();
-        let seen = |values: Vec<f64>| -> Vec<f64> {
-            values
-                .iter()
-                .map(|&v| {
-                    let t = spec.angle_from_value(v).unwrap();
-                    t + 1.2 + 0.9 * (t - 40.0).to_radians().sin()
-                })
-                .collect()
-        };
-        let roll = scale_roll(
-            &spec,
-            &seen(spec.minor_tick_values()),
-            &seen(spec.major_tick_values()),
-            5.0,
-            0.3,
-        )
-        .expect("a turn");
+        let (minor, major) = ticks_seen(&spec, |_, t| {
+            Some(t + 1.2 + 0.9 * (t - 40.0).to_radians().sin())
+        });
+        let roll = scale_roll(&spec, &minor, &major, 5.0, 0.3).expect("a turn");
         assert!((roll.roll_deg - 1.2).abs() < 0.02, "{roll:?}");
         assert!(roll.matched >= 45, "{roll:?}");
     }
@@ -631,11 +616,7 @@ mod tests {
         // Every minor tick seen, no major one told apart: turned by 1.35 deg, or by a
         // division (5.4 deg) less, all but one tick match either way.
         let spec = spec();
-        let mut detected: Vec<f64> = spec
-            .minor_tick_values()
-            .iter()
-            .map(|&v| spec.angle_from_value(v).unwrap() + 1.35)
-            .collect();
+        let (mut detected, _) = ticks_seen(&spec, |_, t| Some(t + 1.35));
         let roll = scale_roll(&spec, &detected, &[], 5.0, 0.3).expect("a turn");
         assert!((roll.roll_deg - 1.35).abs() < 1e-9, "{roll:?}");
         // With the last tick hidden (under the pointer), the ends cannot tell.

@@ -340,10 +340,11 @@ impl Reader {
 
     /// A dial read without a template and with a narrow pointer, tried about each of the
     /// best-supported circles in turn (a housing's outline, its shadow or a deep bezel can
-    /// outvote the face's rim) until one gives a reading whose geometry does not doubt the
-    /// dial (its rim, printed ring and hub agreeing); the first `ok`, else the first such
-    /// `uncertain`, else the first `uncertain`, else the first circle's `unread` is
-    /// returned, with the time of every attempt.
+    /// outvote the face's rim), each about its own centre too where a far printed ring
+    /// moved the pivot and the reading failed, until one gives a reading whose geometry
+    /// does not doubt the dial (its rim, printed ring and hub agreeing, one pointer); the
+    /// first `ok`, else the first such `uncertain`, else the first `uncertain`, else the
+    /// first circle's `unread` is returned, with the time of every attempt.
     fn read_dial_hypotheses(
         &self,
         image: &RgbImage,

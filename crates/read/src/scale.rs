@@ -519,7 +519,7 @@ mod tests {
         let spec = spec();
         // A third of the ticks hidden, the rest seen 2.3 deg clockwise with jitter.
         let (mut minor, major) = ticks_seen(&spec, |i, t| {
-            (i % 3 != 1).then(|| t + 2.3 + 0.05 * ((i % 5) as f64 - 2.0))
+            (i % 3 != 1).then_some(t + 2.3 + 0.05 * ((i % 5) as f64 - 2.0))
         });
         // Numerals and a label's strokes taken for ticks.
         minor.extend([-150.0, -100.3, 12.7, 33.1, 170.0]);

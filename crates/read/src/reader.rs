@@ -828,16 +828,9 @@ impl Reader {
         let bg = (tick_width_deg * 3.0).max(div_deg * 0.4).min(div_deg * 0.8);
         // A tick is as wide as the spec draws it plus the blur of a lens and a sensor; a
         // wider run is an arc, a band or a numeral (and never more than half a division).
-        let r_px = [0.0, 90.0, 180.0, 270.0]
-            .iter()
-            .filter_map(|&a| {
-                let (o, e) = (map.pixel(a, 0.0)?, map.pixel(a, r_outer)?);
-                Some((e[0] - o[0]).hypot(e[1] - o[1]))
-            })
-            .sum::<f64>()
-            / 4.0;
-        let widest_mm = f.major_tick_width_mm.max(f.minor_tick_width_mm);
-        let widest_deg = ((widest_mm * r_px / r_outer + TICK_BLUR_PX) / r_px.max(1.0)).to_degrees();
+        let px_per_mm = map.px_per_mm();
+        let widest_px = f.major_tick_width_mm.max(f.minor_tick_width_mm) * px_per_mm;
+        let widest_deg = ((widest_px + TICK_BLUR_PX) / (r_outer * px_per_mm).max(1.0)).to_degrees();
         let max_width = |step: f64| (SHARP_TICK_COLUMNS * step).max(widest_deg.min(div_deg * 0.5));
         // `k`: the face's true scale over the map's, for a rim that is not the face's own
         // (a bezel's outer edge makes the map's millimetres too large by a fifth).

@@ -251,32 +251,10 @@ pub fn scale_roll(
     };
     let expected = angles(spec.minor_tick_values());
     let expected_major = angles(spec.major_tick_values());
-    turn_onto(
-        &expected,
-        &expected_major,
-        minor,
-        major,
-        spec.sweep_deg(),
-        max_roll_deg,
-        min_share,
-    )
-}
-
-/// [`scale_roll`] for one set of expected ticks (`expected`, spread evenly over
-/// `sweep_deg`) and the subset `expected_major` of them that the `major` detections are
-/// matched to.
-fn turn_onto(
-    expected: &[f64],
-    expected_major: &[f64],
-    minor: &[f64],
-    major: &[f64],
-    sweep_deg: f64,
-    max_roll_deg: f64,
-    min_share: f64,
-) -> Option<ScaleRoll> {
     if expected.len() < MIN_ROLL_TICKS || minor.is_empty() {
         return None;
     }
+    let sweep_deg = spec.sweep_deg();
     let step = sweep_deg / (expected.len() - 1) as f64;
     let tolerance = (step * 0.2).min(MAX_TOLERANCE_DEG);
     let nearest = |detected: &[f64], a: f64| {
@@ -306,8 +284,8 @@ fn turn_onto(
     let scores: Vec<(f64, f64)> = (-n..=n)
         .map(|i| {
             let roll = i as f64 * trial;
-            let score = closeness(expected, minor, roll)
-                + MAJOR_WEIGHT * closeness(expected_major, major, roll);
+            let score = closeness(&expected, minor, roll)
+                + MAJOR_WEIGHT * closeness(&expected_major, major, roll);
             (roll, score)
         })
         .collect();
@@ -316,7 +294,7 @@ fn turn_onto(
     if best_roll.abs() >= n as f64 * trial - trial * 0.5 {
         return None;
     }
-    let matched = matches(expected, minor, best_roll);
+    let matched = matches(&expected, minor, best_roll);
     if matched < MIN_ROLL_TICKS || (matched as f64) < min_share * expected.len() as f64 {
         return None;
     }
@@ -325,31 +303,28 @@ fn turn_onto(
         .filter(|c| (c.0 - best_roll).abs() >= step / 3.0)
         .fold((f64::NAN, 0.0), |r, c| if c.1 > r.1 { *c } else { r });
     if rival > UNIQUE_SHARE * best
-        && !ends_decide(expected, minor, sweep_deg, tolerance, best_roll, rival_roll)
+        && !ends_decide(&expected, minor, step, tolerance, best_roll, rival_roll)
     {
         return None;
     }
-    // (spec angle, offset) of each matched tick.
-    let offsets: Vec<(f64, f64)> = expected
-        .iter()
-        .map(|&e| (e, nearest(minor, e + best_roll) + best_roll))
-        .filter(|(_, o)| (o - best_roll).abs() <= tolerance)
-        .collect();
+    // (spec angle, offset) of each tick matched about the offsets `model` expects.
+    let matched_about = |model: &dyn Fn(f64) -> f64| -> Vec<(f64, f64)> {
+        expected
+            .iter()
+            .map(|&e| (e, model(e)))
+            .map(|(e, m)| (e, nearest(minor, e + m) + m, m))
+            .filter(|(_, o, m)| (o - m).abs() <= tolerance)
+            .map(|(e, o, _)| (e, o))
+            .collect()
+    };
+    let offsets = matched_about(&|_| best_roll);
     let (roll_deg, sigma_deg, matched) = if sweep_deg >= 180.0 && offsets.len() >= 8 {
         // Matched again about the fitted curve: ticks the pivot's error moved beyond the
         // tolerance of a constant turn join the fit.
         let mut fit = roll_beside_pivot_error(&offsets);
         let mut used = offsets.len();
         for _ in 0..PIVOT_FIT_ROUNDS {
-            let around: Vec<(f64, f64)> = expected
-                .iter()
-                .map(|&e| {
-                    let model = fit.at(e);
-                    (e, nearest(minor, e + model) + model, model)
-                })
-                .filter(|(_, o, model)| (o - model).abs() <= tolerance)
-                .map(|(e, o, _)| (e, o))
-                .collect();
+            let around = matched_about(&|e| fit.at(e));
             if around.len() < 8 {
                 break;
             }
@@ -370,24 +345,20 @@ fn turn_onto(
     })
 }
 
-/// Whether the scale's ends tell `best` from `rival`, turns a whole division or so apart
-/// that match the same ticks but one: at the right turn both end ticks are seen and no tick
-/// a division beyond either end, while the wrong turn puts one of its ticks beyond an end
-/// onto a real end tick. A scale all round has no ends.
+/// Whether the scale's ends tell `best` from `rival` (`expected` spaced `step_deg` apart),
+/// turns a whole division or so apart that match the same ticks but one: at the right turn
+/// both end ticks are seen and no tick a division beyond either end, while the wrong turn
+/// puts one of its ticks beyond an end onto a real end tick. A scale all round has no ends.
 fn ends_decide(
     expected: &[f64],
     detected: &[f64],
-    sweep_deg: f64,
+    step_deg: f64,
     tolerance: f64,
     best: f64,
     rival: f64,
 ) -> bool {
     let n = expected.len();
-    if n < 2 || !rival.is_finite() {
-        return false;
-    }
-    let step = sweep_deg / (n - 1) as f64;
-    if sweep_deg > 360.0 - 1.5 * step {
+    if n < 2 || !rival.is_finite() || step_deg * (n - 1) as f64 > 360.0 - 1.5 * step_deg {
         return false;
     }
     let seen = |a: f64| detected.iter().any(|&d| wrap_deg(d - a).abs() <= tolerance);

@@ -427,24 +427,20 @@ fn window_extreme(
 ) -> GrayF32 {
     let (w, h) = (image.width() as usize, image.height() as usize);
     let src = image.as_raw();
-    let (len, lines, step, line_step) = if along_rows {
-        (w, h, 1, w)
-    } else {
-        (h, w, w, 1)
-    };
     let k = 2 * half + 1;
+    if !along_rows {
+        let out = column_extremes(src, w, half, pick, identity);
+        return ImageBuffer::from_raw(w as u32, h as u32, out).expect("one sample per pixel");
+    }
     // The line padded by `half` identities on either side, to whole blocks of `k`.
-    let padded_len = (len + 2 * half).div_ceil(k) * k;
+    let padded_len = (w + 2 * half).div_ceil(k) * k;
     let mut line_buf = vec![identity; padded_len];
     let mut forward = vec![identity; padded_len];
     let mut backward = vec![identity; padded_len];
     let mut out = vec![0.0f32; w * h];
-    for line in 0..lines {
-        let base = line * line_step;
+    for (line, out) in src.chunks_exact(w).zip(out.chunks_exact_mut(w)) {
         line_buf.fill(identity);
-        for i in 0..len {
-            line_buf[half + i] = src[base + i * step];
-        }
+        line_buf[half..half + w].copy_from_slice(line);
         for (block, (f, b)) in line_buf.chunks_exact(k).zip(
             forward
                 .chunks_exact_mut(k)
@@ -463,11 +459,56 @@ fn window_extreme(
         }
         // Output i's window is padded [i, i + k - 1]: the backward run from its start
         // and the forward run to its end.
-        for i in 0..len {
-            out[base + i * step] = pick(backward[i], forward[i + k - 1]);
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = pick(backward[i], forward[i + k - 1]);
         }
     }
     ImageBuffer::from_raw(w as u32, h as u32, out).expect("one sample per pixel")
+}
+
+/// [`window_extreme`] down the columns of the row-major `src` (rows of `width`), all
+/// columns at once a whole row per step: the same picks in the same order as column by
+/// column, on contiguous rows (a column walk misses the cache at every pixel and does not
+/// vectorise). The columns padded by `half` identities at either end to whole blocks of
+/// `k = 2 * half + 1` rows, running extremes forward and backward within each block, and
+/// row `i`'s window the backward run from its start and the forward run to its end.
+fn column_extremes(
+    src: &[f32],
+    width: usize,
+    half: usize,
+    pick: impl Fn(f32, f32) -> f32,
+    identity: f32,
+) -> Vec<f32> {
+    let height = src.len() / width;
+    let k = 2 * half + 1;
+    let padded = (height + 2 * half).div_ceil(k) * k;
+    let mut values = vec![identity; padded * width];
+    values[half * width..(half + height) * width].copy_from_slice(src);
+    let mut forward = values.clone();
+    let mut backward = values.clone();
+    for block in (0..padded).step_by(k) {
+        for j in block + 1..block + k {
+            let (done, rest) = forward.split_at_mut(j * width);
+            for (f, &p) in rest[..width].iter_mut().zip(&done[(j - 1) * width..]) {
+                *f = pick(p, *f);
+            }
+        }
+        for j in (block..block + k - 1).rev() {
+            let (head, done) = backward.split_at_mut((j + 1) * width);
+            for (b, &n) in head[j * width..].iter_mut().zip(&done[..width]) {
+                *b = pick(n, *b);
+            }
+        }
+    }
+    let mut out = vec![0.0f32; height * width];
+    for (i, out) in out.chunks_exact_mut(width).enumerate() {
+        let b = &backward[i * width..(i + 1) * width];
+        let f = &forward[(i + k - 1) * width..(i + k) * width];
+        for ((o, &b), &f) in out.iter_mut().zip(b).zip(f) {
+            *o = pick(b, f);
+        }
+    }
+    out
 }
 
 #[cfg(test)]

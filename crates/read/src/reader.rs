@@ -784,18 +784,24 @@ impl Reader {
         let half = ((circle.radius_px * THIN_PRINT_SHARE).round() as usize).max(1);
         let dark = crate::ring::thin_print_darkness(&gray, half);
         let weight = match self.pointer_contrast {
-            PointerContrast::Chroma { direction } => Some(crate::gray::GrayF32::from_fn(
-                gray.width(),
-                gray.height(),
-                |x, y| {
-                    let p = image
-                        .get_pixel(x + x0 as u32, y + y0 as u32)
-                        .0
-                        .map(|v| v as f32 / 255.0);
-                    let like = crate::pointer::chroma_likeness(p, direction);
-                    image::Luma([if like < 0.2 { 1.0 } else { 0.0 }])
-                },
-            )),
+            PointerContrast::Chroma { direction } => {
+                let (cw, ch) = (gray.width() as usize, gray.height() as usize);
+                let (iw, x0) = (image.width() as usize, x0 as usize);
+                let raw = image.as_raw();
+                let mut weights = Vec::with_capacity(cw * ch);
+                for y in y0 as usize..y0 as usize + ch {
+                    let row = &raw[(y * iw + x0) * 3..(y * iw + x0 + cw) * 3];
+                    weights.extend(row.chunks_exact(3).map(|p| {
+                        let p = [p[0], p[1], p[2]].map(|v| v as f32 / 255.0);
+                        let like = crate::pointer::chroma_likeness(p, direction);
+                        if like < 0.2 { 1.0 } else { 0.0 }
+                    }));
+                }
+                Some(
+                    crate::gray::GrayF32::from_raw(cw as u32, ch as u32, weights)
+                        .expect("one sample per pixel"),
+                )
+            }
             _ => None,
         };
         let guess = [c[0] - x0, c[1] - y0];

@@ -93,10 +93,13 @@ pub struct RingCentre {
 /// than it, whose edge would otherwise be a sharp ring about the wrong centre, does not.
 pub fn thin_print_darkness(gray: &GrayF32, half_px: usize) -> GrayF32 {
     let closed = crate::filter::grey_closing(gray, half_px);
-    GrayF32::from_fn(gray.width(), gray.height(), |x, y| {
-        let face = closed.get_pixel(x, y)[0].max(0.05);
-        image::Luma([(1.0 - gray.get_pixel(x, y)[0] / face).clamp(0.0, 1.0)])
-    })
+    let dark = gray
+        .as_raw()
+        .iter()
+        .zip(closed.as_raw())
+        .map(|(&g, &c)| (1.0 - g / c.max(0.05)).clamp(0.0, 1.0))
+        .collect();
+    GrayF32::from_raw(gray.width(), gray.height(), dark).expect("one sample per pixel")
 }
 
 /// Darkness and weight, premultiplied, in one buffer of pairs so that a sample costs one
@@ -110,13 +113,15 @@ struct Weighted {
 
 impl Weighted {
     fn new(dark: &GrayF32, weight: Option<&GrayF32>) -> Weighted {
-        let pairs = dark
-            .enumerate_pixels()
-            .map(|(x, y, d)| {
-                let w = weight.map_or(1.0, |w| w.get_pixel(x, y)[0]);
-                [d[0] * w, w]
-            })
-            .collect();
+        let pairs = match weight {
+            Some(weight) => dark
+                .as_raw()
+                .iter()
+                .zip(weight.as_raw())
+                .map(|(&d, &w)| [d * w, w])
+                .collect(),
+            None => dark.as_raw().iter().map(|&d| [d, 1.0]).collect(),
+        };
         Weighted {
             width: dark.width() as usize,
             height: dark.height() as usize,
@@ -258,23 +263,40 @@ pub fn print_ring_centre(
     // wherever the grid happens to hit a ring (and sparse angles do not alias with ticks).
     let sigma = (step / 2.0).clamp(1.0, 6.0) as f32;
     let blurred = {
-        let weights = weight.cloned().unwrap_or_else(|| {
-            GrayF32::from_pixel(dark.width(), dark.height(), image::Luma([1.0]))
-        });
-        let premultiplied = GrayF32::from_fn(dark.width(), dark.height(), |x, y| {
-            image::Luma([dark.get_pixel(x, y)[0] * weights.get_pixel(x, y)[0]])
-        });
-        let (p, w) = (
-            gaussian_blur(&premultiplied, sigma),
-            gaussian_blur(&weights, sigma),
-        );
+        let (p, w) = match weight {
+            Some(weights) => {
+                let premultiplied = dark
+                    .as_raw()
+                    .iter()
+                    .zip(weights.as_raw())
+                    .map(|(&d, &w)| d * w)
+                    .collect();
+                let premultiplied = GrayF32::from_raw(dark.width(), dark.height(), premultiplied)
+                    .expect("one sample per pixel");
+                (
+                    gaussian_blur(&premultiplied, sigma),
+                    gaussian_blur(weights, sigma),
+                )
+            }
+            // No mask: the blurred weight is the same everywhere, the blur of a constant
+            // (one pixel of it takes the same products in the same order as every pixel of
+            // a whole image, edges replicated).
+            None => {
+                let one = gaussian_blur(&GrayF32::from_pixel(1, 1, image::Luma([1.0])), sigma);
+                (
+                    gaussian_blur(dark, sigma),
+                    GrayF32::from_pixel(dark.width(), dark.height(), *one.get_pixel(0, 0)),
+                )
+            }
+        };
         Weighted {
             width: image.width,
             height: image.height,
             pairs: p
-                .pixels()
-                .zip(w.pixels())
-                .map(|(p, w)| [p[0], w[0]])
+                .as_raw()
+                .iter()
+                .zip(w.as_raw())
+                .map(|(&p, &w)| [p, w])
                 .collect(),
         }
     };

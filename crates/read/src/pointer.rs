@@ -133,8 +133,10 @@ pub fn depths(polar: &PolarImage, contrast: PointerContrast, background_deg: f64
 }
 
 /// [`window_extreme`] of every window of `len` samples starting at `first`, `first + 1`,
-/// ... (`count` of them), in one pass: a monotone queue of the candidates for the extreme
-/// (each sample enters and leaves once), the same values as window by window.
+/// ... (`count` of them), in one pass: van Herk and Gil-Werman's running extremes forward
+/// and backward within blocks of `len` (three comparisons per sample whatever the window),
+/// a missing sample the extreme's identity, a window of none `None`; the same values as
+/// window by window.
 fn sliding_extremes(
     values: &[Option<f32>],
     first: isize,
@@ -143,28 +145,40 @@ fn sliding_extremes(
     wraps: bool,
     max: bool,
 ) -> Vec<Option<f32>> {
-    let at = |i: isize| sample_at(values, i, wraps);
-    // `better(a, b)`: `a` wins over `b` for the extreme (ties keep the newer, equal value).
-    let better = |a: f32, b: f32| if max { a >= b } else { a <= b };
-    let mut queue: std::collections::VecDeque<(isize, f32)> = std::collections::VecDeque::new();
-    let mut out = Vec::with_capacity(count);
-    let len = len as isize;
-    for i in first..first + count as isize + len - 1 {
-        if let Some(v) = at(i) {
-            while queue.back().is_some_and(|&(_, b)| better(v, b)) {
-                queue.pop_back();
+    let len = len.max(1);
+    let (identity, pick): (f32, fn(f32, f32) -> f32) = if max {
+        (f32::NEG_INFINITY, f32::max)
+    } else {
+        (f32::INFINITY, f32::min)
+    };
+    let span = count + len - 1;
+    let padded = span.div_ceil(len) * len;
+    let mut forward: Vec<f32> = (0..padded)
+        .map(|j| {
+            if j < span {
+                sample_at(values, first + j as isize, wraps).unwrap_or(identity)
+            } else {
+                identity
             }
-            queue.push_back((i, v));
-        }
-        let start = i - len + 1;
-        if start >= first {
-            while queue.front().is_some_and(|&(j, _)| j < start) {
-                queue.pop_front();
-            }
-            out.push(queue.front().map(|&(_, v)| v));
+        })
+        .collect();
+    let mut backward = forward.clone();
+    for block in forward.chunks_exact_mut(len) {
+        for j in 1..len {
+            block[j] = pick(block[j - 1], block[j]);
         }
     }
-    out
+    for block in backward.chunks_exact_mut(len) {
+        for j in (0..len - 1).rev() {
+            block[j] = pick(block[j + 1], block[j]);
+        }
+    }
+    (0..count)
+        .map(|s| {
+            let v = pick(backward[s], forward[s + len - 1]);
+            (v != identity).then_some(v)
+        })
+        .collect()
 }
 
 /// The sample at index `i` of a row: taken modulo the length when `wraps`, `None` off the

@@ -90,26 +90,50 @@ pub fn sample_polar(
     columns: usize,
     radii_mm: &[f64],
 ) -> PolarImage {
-    // Every row shares the columns' rays: the map along each is prepared once.
-    let rays: Vec<RayMap> = (0..columns)
-        .map(|c| {
-            let (sin, cos) = (start_deg + c as f64 * step_deg).to_radians().sin_cos();
-            map.image_from_face_mm.along_ray([sin, -cos])
-        })
-        .collect();
-    let mut samples = Vec::with_capacity(columns * radii_mm.len());
-    for &r in radii_mm {
-        samples.extend(
-            rays.iter()
-                .map(|ray| ray.at(r).and_then(|p| bilinear_rgb(image, p))),
-        );
+    PolarRays::new(map, start_deg, step_deg, columns).sample(image, radii_mm)
+}
+
+/// The columns' rays of a polar grid through a map, prepared once for grids that differ
+/// only in their radii (every row of a grid shares them too).
+pub struct PolarRays {
+    start_deg: f64,
+    step_deg: f64,
+    rays: Vec<RayMap>,
+}
+
+impl PolarRays {
+    /// The rays of `columns` angles from `start_deg` by `step_deg` through `map`.
+    pub fn new(map: &FaceToImage, start_deg: f64, step_deg: f64, columns: usize) -> PolarRays {
+        let rays = (0..columns)
+            .map(|c| {
+                let (sin, cos) = (start_deg + c as f64 * step_deg).to_radians().sin_cos();
+                map.image_from_face_mm.along_ray([sin, -cos])
+            })
+            .collect();
+        PolarRays {
+            start_deg,
+            step_deg,
+            rays,
+        }
     }
-    PolarImage {
-        start_deg,
-        step_deg,
-        columns,
-        radii_mm: radii_mm.to_vec(),
-        samples,
+
+    /// `image` sampled along the rays at `radii_mm`.
+    pub fn sample(&self, image: &RgbImage, radii_mm: &[f64]) -> PolarImage {
+        let mut samples = Vec::with_capacity(self.rays.len() * radii_mm.len());
+        for &r in radii_mm {
+            samples.extend(
+                self.rays
+                    .iter()
+                    .map(|ray| ray.at(r).and_then(|p| bilinear_rgb(image, p))),
+            );
+        }
+        PolarImage {
+            start_deg: self.start_deg,
+            step_deg: self.step_deg,
+            columns: self.rays.len(),
+            radii_mm: radii_mm.to_vec(),
+            samples,
+        }
     }
 }
 

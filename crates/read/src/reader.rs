@@ -19,7 +19,7 @@ use crate::locate::{DialRegion, LocateOptions, PointerFootprint, locate_by_point
 use crate::pointer::{
     PointerContrast, column_scores, depths, fit_axis, likeness_from_depths, peaks, wrap_deg,
 };
-use crate::polar::{FaceToImage, sample_polar};
+use crate::polar::{FaceToImage, PolarRays, sample_polar};
 use crate::reading::{Evidence, Reading, Status, Timings};
 use crate::scale::{correct_with_ticks, detect_ticks, match_ticks};
 use crate::template::{PreparedTemplate, TemplateOptions, rectify_by_template};
@@ -840,18 +840,19 @@ impl Reader {
         let max_width = |step: f64| (SHARP_TICK_COLUMNS * step).max(widest_deg.min(div_deg * 0.5));
         // `k`: the face's true scale over the map's, for a rim that is not the face's own
         // (a bezel's outer edge makes the map's millimetres too large by a fifth).
-        let polar_band = |k: f64, step: f64, from_mm: f64, to_mm: f64| {
+        let rays = |step: f64| PolarRays::new(map, -180.0, step, (360.0 / step).round() as usize);
+        let polar_band = |rays: &PolarRays, k: f64, from_mm: f64, to_mm: f64| {
             let rows = 8;
             let radii: Vec<f64> = (0..rows)
                 .map(|i| {
                     k * (r_outer - (from_mm + (to_mm - from_mm) * i as f64 / (rows - 1) as f64))
                 })
                 .collect();
-            let columns = (360.0 / step).round() as usize;
-            sample_polar(image, map, -180.0, step, columns, &radii)
+            rays.sample(image, &radii)
         };
-        let band = |k: f64, step: f64, from_mm: f64, to_mm: f64| -> Vec<f64> {
-            let polar = polar_band(k, step, from_mm, to_mm);
+        let fine = rays(step);
+        let band = |k: f64, from_mm: f64, to_mm: f64| -> Vec<f64> {
+            let polar = polar_band(&fine, k, from_mm, to_mm);
             let hidden = pointer_width_deg.max(tick_width_deg) * 1.5;
             detect_ticks(&polar, self.tick_contrast, bg, max_width(step))
                 .into_iter()
@@ -865,10 +866,11 @@ impl Reader {
         let minor_len = f.minor_tick_mm;
         // The tick band where most ticks show, sought coarsely in angle, then read finely.
         let coarse = (step * 2.5).max(0.25);
+        let coarse_rays = rays(coarse);
         let k = (0..TICK_BAND_SCALES)
             .map(|i| {
                 let k = TICK_BAND_SCALE_MIN + TICK_BAND_SCALE_STEP * i as f64;
-                let polar = polar_band(k, coarse, minor_len * 0.15, minor_len * 0.85);
+                let polar = polar_band(&coarse_rays, k, minor_len * 0.15, minor_len * 0.85);
                 (
                     k,
                     crate::scale::count_ticks(&polar, self.tick_contrast, bg, max_width(coarse)),
@@ -876,9 +878,9 @@ impl Reader {
             })
             .max_by_key(|c| c.1)
             .map_or(1.0, |c| c.0);
-        let minor = band(k, step, minor_len * 0.15, minor_len * 0.85);
+        let minor = band(k, minor_len * 0.15, minor_len * 0.85);
         let major = if f.major_tick_mm > minor_len * MAJOR_TICK_LONGER {
-            band(k, step, minor_len * 1.15, f.major_tick_mm * 0.85)
+            band(k, minor_len * 1.15, f.major_tick_mm * 0.85)
         } else {
             Vec::new()
         };

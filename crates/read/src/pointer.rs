@@ -145,23 +145,37 @@ fn sliding_extremes(
     wraps: bool,
     max: bool,
 ) -> Vec<Option<f32>> {
-    let len = len.max(1);
-    let (identity, pick): (f32, fn(f32, f32) -> f32) = if max {
-        (f32::NEG_INFINITY, f32::max)
-    } else {
-        (f32::INFINITY, f32::min)
+    let row = |identity: f32| {
+        let span = count + len.max(1) - 1;
+        (0..span.div_ceil(len.max(1)) * len.max(1))
+            .map(|j| {
+                if j < span {
+                    sample_at(values, first + j as isize, wraps).unwrap_or(identity)
+                } else {
+                    identity
+                }
+            })
+            .collect()
     };
-    let span = count + len - 1;
-    let padded = span.div_ceil(len) * len;
-    let mut forward: Vec<f32> = (0..padded)
-        .map(|j| {
-            if j < span {
-                sample_at(values, first + j as isize, wraps).unwrap_or(identity)
-            } else {
-                identity
-            }
-        })
-        .collect();
+    if max {
+        block_extremes(row(f32::NEG_INFINITY), count, len, f32::NEG_INFINITY, f32::max)
+    } else {
+        block_extremes(row(f32::INFINITY), count, len, f32::INFINITY, f32::min)
+    }
+}
+
+/// The extreme (`pick`) of each window of `len` values starting at `0..count` of `forward`
+/// (padded with `identity` to whole blocks of `len`): running extremes forward and backward
+/// within each block, a window the backward run from its start and the forward run to its
+/// end; a window of identities only is `None`.
+fn block_extremes(
+    mut forward: Vec<f32>,
+    count: usize,
+    len: usize,
+    identity: f32,
+    pick: impl Fn(f32, f32) -> f32,
+) -> Vec<Option<f32>> {
+    let len = len.max(1);
     let mut backward = forward.clone();
     for block in forward.chunks_exact_mut(len) {
         for j in 1..len {

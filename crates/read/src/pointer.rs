@@ -33,6 +33,25 @@ impl PointerContrast {
         PointerContrast::between(spec.pointer.color, spec.face.color)
     }
 
+    /// The contrast of print (ticks) of colour `fg` on a face of colour `bg`: by brightness
+    /// where the two differ clearly in it, else as [`Self::between`]. A red tick on a white
+    /// face is darker too, and a thin one blurred into the face keeps more of its darkness
+    /// than of its hue (700 unseen-design views: the scale's turn found on 1 of 35 with
+    /// coloured ticks by hue).
+    pub fn of_print(fg: Color, bg: Color) -> PointerContrast {
+        let (p, f) = (fg.0.map(|c| c as f32 / 255.0), bg.0.map(|c| c as f32 / 255.0));
+        let d = luma(p) - luma(f);
+        if d.abs() >= PRINT_LUMA_CONTRAST {
+            if d < 0.0 {
+                PointerContrast::Dark
+            } else {
+                PointerContrast::Light
+            }
+        } else {
+            PointerContrast::between(fg, bg)
+        }
+    }
+
     /// The contrast of a feature of colour `fg` on a background of colour `bg`.
     pub fn between(fg: Color, bg: Color) -> PointerContrast {
         let p = fg.0.map(|c| c as f32 / 255.0);
@@ -51,6 +70,10 @@ impl PointerContrast {
         }
     }
 }
+
+/// The difference in luma between print and face above which [`PointerContrast::of_print`]
+/// goes by brightness.
+const PRINT_LUMA_CONTRAST: f32 = 0.25;
 
 /// How much a colour looks like a chromatic pointer of chromaticity `direction`, 0..1:
 /// saturation along that hue relative to brightness, so shade does not change it.
@@ -666,6 +689,25 @@ pub fn wrap_deg(a: f64) -> f64 {
 mod tests {
     use super::*;
     use crate::polar::PolarImage;
+
+    #[test]
+    fn print_goes_by_brightness_where_it_differs_from_the_face() {
+        let c = |hex: &str| hex.parse::<Color>().unwrap();
+        let white = c("#f4f2ee");
+        // A red tick on a white face is darker; as a pointer it is told by its hue.
+        assert_eq!(PointerContrast::of_print(c("#be1e1e"), white), PointerContrast::Dark);
+        assert!(matches!(
+            PointerContrast::between(c("#be1e1e"), white),
+            PointerContrast::Chroma { .. }
+        ));
+        // White print on a black face; a yellow tick about as bright as a cream face keeps
+        // its hue.
+        assert_eq!(PointerContrast::of_print(white, c("#141414")), PointerContrast::Light);
+        assert!(matches!(
+            PointerContrast::of_print(c("#f0d020"), c("#f0ead8")),
+            PointerContrast::Chroma { .. }
+        ));
+    }
 
     #[test]
     fn sliding_extremes_are_the_windows_extremes() {

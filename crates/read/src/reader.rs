@@ -134,7 +134,7 @@ impl Reader {
         };
         Ok(Reader {
             pointer_contrast: PointerContrast::from_spec(&spec),
-            tick_contrast: PointerContrast::between(spec.face.tick_color, spec.face.color),
+            tick_contrast: PointerContrast::of_print(spec.face.tick_color, spec.face.color),
             spec,
             options,
             template,

@@ -39,7 +39,10 @@ impl PointerContrast {
     /// than of its hue (700 unseen-design views: the scale's turn found on 1 of 35 with
     /// coloured ticks by hue).
     pub fn of_print(fg: Color, bg: Color) -> PointerContrast {
-        let (p, f) = (fg.0.map(|c| c as f32 / 255.0), bg.0.map(|c| c as f32 / 255.0));
+        let (p, f) = (
+            fg.0.map(|c| c as f32 / 255.0),
+            bg.0.map(|c| c as f32 / 255.0),
+        );
         let d = luma(p) - luma(f);
         if d.abs() >= PRINT_LUMA_CONTRAST {
             if d < 0.0 {
@@ -181,7 +184,13 @@ fn sliding_extremes(
             .collect()
     };
     if max {
-        block_extremes(row(f32::NEG_INFINITY), count, len, f32::NEG_INFINITY, f32::max)
+        block_extremes(
+            row(f32::NEG_INFINITY),
+            count,
+            len,
+            f32::NEG_INFINITY,
+            f32::max,
+        )
     } else {
         block_extremes(row(f32::INFINITY), count, len, f32::INFINITY, f32::min)
     }
@@ -695,14 +704,20 @@ mod tests {
         let c = |hex: &str| hex.parse::<Color>().unwrap();
         let white = c("#f4f2ee");
         // A red tick on a white face is darker; as a pointer it is told by its hue.
-        assert_eq!(PointerContrast::of_print(c("#be1e1e"), white), PointerContrast::Dark);
+        assert_eq!(
+            PointerContrast::of_print(c("#be1e1e"), white),
+            PointerContrast::Dark
+        );
         assert!(matches!(
             PointerContrast::between(c("#be1e1e"), white),
             PointerContrast::Chroma { .. }
         ));
         // White print on a black face; a yellow tick about as bright as a cream face keeps
         // its hue.
-        assert_eq!(PointerContrast::of_print(white, c("#141414")), PointerContrast::Light);
+        assert_eq!(
+            PointerContrast::of_print(white, c("#141414")),
+            PointerContrast::Light
+        );
         assert!(matches!(
             PointerContrast::of_print(c("#f0d020"), c("#f0ead8")),
             PointerContrast::Chroma { .. }

@@ -569,7 +569,7 @@ impl Reader {
         };
         watch.lap(&mut t, "pointer");
         ev.image_from_face_mm = Some(map.image_from_face_mm.to_rows());
-        let center_px = map.image_from_face_mm.apply([0.0, 0.0]);
+        let mut center_px = map.image_from_face_mm.apply([0.0, 0.0]);
         let found = match found {
             Ok(f) => f,
             Err(reason) => {
@@ -581,7 +581,8 @@ impl Reader {
             }
         };
         ev.pointer_scores = Some([found.score, found.second_score]);
-        let angle = found.angle_deg;
+        let mut angle = found.angle_deg;
+        let mut pointer_sigma_deg = found.sigma_deg;
         let pointer_width_deg = found.width_deg;
         let step = self.options.pointer_step_deg;
         let (best_score, second, coarse) = (found.score, found.second_score, found.angle_deg);
@@ -642,11 +643,31 @@ impl Reader {
         if ev.method != Some("template") && !wide_colour_pointer {
             roll_sigma_deg = MOUNTING_ROLL_SIGMA_DEG;
             if self.options.use_ticks
-                && let Some(roll) = self.scale_roll(image, &map, angle, pointer_width_deg)
+                && let Some((roll, recentred)) =
+                    self.scale_roll(image, &map, angle, pointer_width_deg)
             {
-                scale_angle = angle - roll.roll_deg;
-                roll_sigma_deg = roll.sigma_deg;
-                ev.scale_roll_deg = Some(roll.roll_deg);
+                // About the ticks' own centre the pointer is measured again: its angle
+                // about the pivot before carries that pivot's error, the turn does not.
+                let again = recentred.map(|m| (self.find_pointer_band(image, &m), m));
+                match again {
+                    Some((Ok(f), m)) if f.score >= self.options.min_pointer_score => {
+                        angle = f.angle_deg;
+                        pointer_sigma_deg = f.sigma_deg;
+                        center_px = m.image_from_face_mm.apply([0.0, 0.0]);
+                        ev.image_from_face_mm = Some(m.image_from_face_mm.to_rows());
+                        ev.method = Some("rim-geometry (pivot at the ticks' centre)");
+                        scale_angle = angle - roll.roll_deg;
+                        roll_sigma_deg = roll.sigma_deg;
+                        ev.scale_roll_deg = Some(roll.roll_deg);
+                    }
+                    // The pointer not found again about that centre: no turn to trust.
+                    Some(_) => {}
+                    None => {
+                        scale_angle = angle - roll.roll_deg;
+                        roll_sigma_deg = roll.sigma_deg;
+                        ev.scale_roll_deg = Some(roll.roll_deg);
+                    }
+                }
             }
             watch.lap(&mut t, "scale");
         }
@@ -698,7 +719,7 @@ impl Reader {
         } else {
             0.0
         };
-        let sigma_deg = (found.sigma_deg.powi(2)
+        let sigma_deg = (pointer_sigma_deg.powi(2)
             + tick_sigma_deg.powi(2)
             + homography_sigma_deg.powi(2)
             + geometry_sigma_deg.powi(2)
@@ -813,17 +834,76 @@ impl Reader {
         })
     }
 
-    /// The turn of the printed scale about the pivot of `map` against the spec's
-    /// ([`crate::scale::scale_roll`]): the tick band unwrapped over the whole turn, and
-    /// again beyond the minor ticks' length where only major ticks reach; marks under the
-    /// pointer at `pointer_deg` (and its tail) are left out.
+    /// The turn of the printed scale ([`Self::scale_roll_about`]) about the pivot of `map`,
+    /// or about the centre its ticks point to: a pivot a few pixels off leaves the tick
+    /// ring off-centre in the band, which then misses the ticks over part of the turn and
+    /// spreads the rest (one side's divisions wider than the other's). Where the ticks seen
+    /// hold a turn beside that spread but too few of them for it to count, the band is read
+    /// again about the centre the spread tells (a few times while it still moves), and the
+    /// turn found there must match [`MIN_RECENTRED_TICK_SHARE`] of the ticks; the map about
+    /// that centre comes with it.
     fn scale_roll(
         &self,
         image: &RgbImage,
         map: &FaceToImage,
         pointer_deg: f64,
         pointer_width_deg: f64,
-    ) -> Option<crate::scale::ScaleRoll> {
+    ) -> Option<(crate::scale::ScaleRoll, Option<FaceToImage>)> {
+        let spec = &self.spec;
+        let (first, k) = self.scale_roll_about(
+            image,
+            map,
+            pointer_deg,
+            pointer_width_deg,
+            RECENTRE_TICK_SHARE,
+        )?;
+        let minor_ticks = spec
+            .minor_tick_values()
+            .into_iter()
+            .filter(|&v| spec.angle_from_value(v).is_some())
+            .count() as f64;
+        if first.matched_constant as f64 >= MIN_ROLL_TICK_SHARE * minor_ticks {
+            return Some((first, None));
+        }
+        let ring_mm = k * spec.face.scale_radius * spec.dial_diameter_mm / 2.0;
+        let mut map = *map;
+        let mut centre = first.ticks_centre_mm(ring_mm)?;
+        let mut found = None;
+        for _ in 0..RECENTRE_ROUNDS {
+            map = map.with_pivot_at(map.image_from_face_mm.apply(centre)?);
+            let Some((roll, _)) = self.scale_roll_about(
+                image,
+                &map,
+                pointer_deg,
+                pointer_width_deg,
+                MIN_RECENTRED_TICK_SHARE,
+            ) else {
+                break;
+            };
+            let next = roll.ticks_centre_mm(ring_mm);
+            let moved_deg = roll.pivot_terms_deg.map_or(0.0, |t| t[0].hypot(t[1]));
+            found = Some((roll, Some(map)));
+            match next {
+                Some(c) if moved_deg > RECENTRED_TERMS_DEG => centre = c,
+                _ => break,
+            }
+        }
+        found
+    }
+
+    /// The turn of the printed scale about the pivot of `map` against the spec's
+    /// ([`crate::scale::scale_roll`], at least `min_share` of the minor ticks matched): the
+    /// tick band unwrapped over the whole turn, and again beyond the minor ticks' length
+    /// where only major ticks reach; marks under the pointer at `pointer_deg` (and its
+    /// tail) are left out. With the band's scale on the map's millimetres.
+    fn scale_roll_about(
+        &self,
+        image: &RgbImage,
+        map: &FaceToImage,
+        pointer_deg: f64,
+        pointer_width_deg: f64,
+        min_share: f64,
+    ) -> Option<(crate::scale::ScaleRoll, f64)> {
         let spec = &self.spec;
         let f = &spec.face;
         let r_outer = f.scale_radius * spec.dial_diameter_mm / 2.0;
@@ -884,13 +964,8 @@ impl Reader {
         } else {
             Vec::new()
         };
-        crate::scale::scale_roll(
-            spec,
-            &minor,
-            &major,
-            MAX_SCALE_ROLL_DEG,
-            MIN_ROLL_TICK_SHARE,
-        )
+        crate::scale::scale_roll(spec, &minor, &major, MAX_SCALE_ROLL_DEG, min_share)
+            .map(|roll| (roll, k))
     }
 
     /// The pointer's share of the dial's area (hub and blade, the blade as a wedge) and
@@ -1388,6 +1463,21 @@ const MAX_SCALE_ROLL_DEG: f64 = 5.0;
 
 /// Share of the spec's minor ticks that must be matched for the scale's turn to count.
 const MIN_ROLL_TICK_SHARE: f64 = 0.4;
+
+/// Share of the spec's minor ticks whose spread may move the pivot the scale's turn is
+/// sought about again (the turn found there must then match [`MIN_ROLL_TICK_SHARE`]).
+const RECENTRE_TICK_SHARE: f64 = 0.15;
+
+/// Share of the spec's minor ticks the turn found about a pivot moved to the ticks'
+/// centre must match: more than about the pivot first found, since the move was chosen to
+/// match them.
+const MIN_RECENTRED_TICK_SHARE: f64 = 0.5;
+
+/// Times the pivot is moved to the centre the ticks tell, at most ...
+const RECENTRE_ROUNDS: usize = 3;
+
+/// ... while their offsets still hold a pivot's terms larger than this, degrees.
+const RECENTRED_TERMS_DEG: f64 = 0.3;
 
 /// The tick band is sought at these scales of the map's (the face's true size over the
 /// one its rim implies): from a bezel's outer edge taken for the rim (about 0.8) to a rim

@@ -222,8 +222,26 @@ pub struct ScaleRoll {
     pub roll_deg: f64,
     /// Standard deviation of `roll_deg` from the matched ticks' scatter, degrees.
     pub sigma_deg: f64,
-    /// The spec's minor ticks matched at that turn.
+    /// The spec's minor ticks matched at that turn (about the fitted offsets where a
+    /// pivot's error was fitted).
     pub matched: usize,
+    /// The spec's minor ticks matched at the best constant turn, which `min_share` gates.
+    pub matched_constant: usize,
+    /// The offsets' terms in `cos t` and `sin t` of a pivot beside the ticks' centre,
+    /// degrees, where they were fitted ([`roll_beside_pivot_error`]).
+    pub pivot_terms_deg: Option<[f64; 2]>,
+}
+
+impl ScaleRoll {
+    /// Where the ticks' own centre lies from the pivot they were measured about, face
+    /// millimetres (x right, y down), for ticks on a ring of `ring_mm`: seen from a point
+    /// `d` beside their centre, a tick at angle `t` shifts by `-(dx cos t + dy sin t) / r`,
+    /// so the fitted terms `a cos t + b sin t` put the centre at `(a r, b r)`. `None`
+    /// where no pivot's error was fitted.
+    pub fn ticks_centre_mm(&self, ring_mm: f64) -> Option<[f64; 2]> {
+        self.pivot_terms_deg
+            .map(|terms| terms.map(|t| t.to_radians() * ring_mm))
+    }
 }
 
 /// The turn within `max_roll_deg` either way that best brings the spec's minor ticks onto
@@ -318,30 +336,39 @@ pub fn scale_roll(
             .collect()
     };
     let offsets = matched_about(&|_| best_roll);
-    let (roll_deg, sigma_deg, matched) = if sweep_deg >= 180.0 && offsets.len() >= 8 {
-        // Matched again about the fitted curve: ticks the pivot's error moved beyond the
-        // tolerance of a constant turn join the fit.
-        let mut fit = roll_beside_pivot_error(&offsets);
-        let mut used = offsets.len();
-        for _ in 0..PIVOT_FIT_ROUNDS {
-            let around = matched_about(&|e| fit.at(e));
-            if around.len() < 8 {
-                break;
+    let matched_constant = offsets.len();
+    let (roll_deg, sigma_deg, matched, pivot_terms_deg) =
+        if sweep_deg >= 180.0 && offsets.len() >= 8 {
+            // Matched again about the fitted curve: ticks the pivot's error moved beyond the
+            // tolerance of a constant turn join the fit.
+            let mut fit = roll_beside_pivot_error(&offsets);
+            let mut used = offsets.len();
+            for _ in 0..PIVOT_FIT_ROUNDS {
+                let around = matched_about(&|e| fit.at(e));
+                if around.len() < 8 {
+                    break;
+                }
+                fit = roll_beside_pivot_error(&around);
+                used = around.len();
             }
-            fit = roll_beside_pivot_error(&around);
-            used = around.len();
-        }
-        (fit.roll_deg, fit.sigma_deg, used)
-    } else {
-        let m = offsets.len() as f64;
-        let mean = offsets.iter().map(|o| o.1).sum::<f64>() / m;
-        let spread = (offsets.iter().map(|o| (o.1 - mean).powi(2)).sum::<f64>() / m).sqrt();
-        (mean, spread / m.sqrt(), offsets.len())
-    };
+            (
+                fit.roll_deg,
+                fit.sigma_deg,
+                used,
+                Some([fit.cos_deg, fit.sin_deg]),
+            )
+        } else {
+            let m = offsets.len() as f64;
+            let mean = offsets.iter().map(|o| o.1).sum::<f64>() / m;
+            let spread = (offsets.iter().map(|o| (o.1 - mean).powi(2)).sum::<f64>() / m).sqrt();
+            (mean, spread / m.sqrt(), offsets.len(), None)
+        };
     Some(ScaleRoll {
         roll_deg,
         sigma_deg,
         matched,
+        matched_constant,
+        pivot_terms_deg,
     })
 }
 
@@ -580,6 +607,26 @@ mod tests {
         let roll = scale_roll(&spec, &minor, &major, 5.0, 0.3).expect("a turn");
         assert!((roll.roll_deg - 1.2).abs() < 0.02, "{roll:?}");
         assert!(roll.matched >= 45, "{roll:?}");
+    }
+
+    #[test]
+    fn the_ticks_tell_where_their_centre_is() {
+        // Ticks on a ring of 40 mm, turned by 0.8 deg, measured about a pivot 0.4 mm right
+        // of and 0.3 mm above their centre (face millimetres, y down): a shift of up to 0.7
+        // deg, more than the matching's tolerance on paper-type3's 2.7-degree divisions.
+        let spec = spec();
+        let (r, d) = (40.0, [0.4, -0.3]);
+        let (minor, major) = ticks_seen(&spec, |_, t: f64| {
+            let t = (t + 0.8).to_radians();
+            let (x, y) = (r * t.sin() - d[0], -r * t.cos() - d[1]);
+            Some(x.atan2(-y).to_degrees())
+        });
+        let roll = scale_roll(&spec, &minor, &major, 5.0, 0.3).expect("a turn");
+        let centre = roll.ticks_centre_mm(r).expect("a pivot's error fitted");
+        assert!((roll.roll_deg - 0.8).abs() < 0.05, "{roll:?}");
+        for (c, d) in centre.iter().zip(d) {
+            assert!((c + d).abs() < 0.02, "{centre:?}");
+        }
     }
 
     #[test]

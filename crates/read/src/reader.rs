@@ -895,7 +895,8 @@ impl Reader {
     /// ([`crate::scale::scale_roll`], at least `min_share` of the minor ticks matched): the
     /// tick band unwrapped over the whole turn, and again beyond the minor ticks' length
     /// where only major ticks reach; marks under the pointer at `pointer_deg` (and its
-    /// tail) are left out. With the band's scale on the map's millimetres.
+    /// tail) are left out. With the band's scale `k` the ticks were read at (the ring's
+    /// radius over the spec's, in the map's millimetres).
     fn scale_roll_about(
         &self,
         image: &RgbImage,
@@ -1465,7 +1466,8 @@ const MAX_SCALE_ROLL_DEG: f64 = 5.0;
 const MIN_ROLL_TICK_SHARE: f64 = 0.4;
 
 /// Share of the spec's minor ticks whose spread may move the pivot the scale's turn is
-/// sought about again (the turn found there must then match [`MIN_ROLL_TICK_SHARE`]).
+/// sought about again (the turn found there must then match
+/// [`MIN_RECENTRED_TICK_SHARE`]).
 const RECENTRE_TICK_SHARE: f64 = 0.15;
 
 /// Share of the spec's minor ticks the turn found about a pivot moved to the ticks'

@@ -346,3 +346,49 @@ fn unseen_designs_without_template_are_read_or_said_unread() {
         assert!(ok >= min_ok, "{}: {ok} ok", family.name());
     }
 }
+
+/// Two unseen-design views of `gaugebot bench read` (thermometer 18, square meter 59) whose
+/// pivot, found from the printed ring, leaves the tick ring off-centre: the ticks matched
+/// about it hold a pivot's sinusoid but too few match for the scale's turn to count, so
+/// the pivot moves to the ticks' centre, where the turn is found and the reading is `ok`
+/// within a tenth of a division (before: the thermometer `ok` but 0.2 divisions off, the
+/// square meter `uncertain` by the mount's unknown turn and 0.6 off).
+#[test]
+fn a_pivot_beside_the_tick_ring_moves_to_its_centre() {
+    use gaugebot_gauge::spec::Template;
+    use gaugebot_sim::DesignFamily;
+    use gaugebot_sim::design::random_design;
+    for (family, i) in [
+        (DesignFamily::Thermometer, 18),
+        (DesignFamily::SquareMeter, 59),
+    ] {
+        let f_idx = DesignFamily::ALL.iter().position(|f| *f == family).unwrap() as u64;
+        let seed = 2026 ^ (8 << 40 | f_idx << 32 | i);
+        let mut rng = gaugebot_sim::rng::Rng::new(seed);
+        let mut spec = random_design(family, &mut rng, "gauge");
+        let request = SceneRequest {
+            gauge: GaugeChoice::Spec(Box::new(spec.clone())),
+            view: View::Zoomed,
+            occlusion: Some(Occlusion::None),
+            distance_m: Some(2.5),
+            ..SceneRequest::default()
+        };
+        let frame = render_frame(seed, &request, &RenderOptions::default()).unwrap();
+        let truth = frame.truth.gauges[0].value;
+        spec.template = Template::None;
+        let division = spec.scale.minor_division;
+        let r = Reader::new(spec, ReadOptions::default())
+            .unwrap()
+            .read(&frame.image);
+        let name = family.name();
+        assert_eq!(
+            r.evidence.method,
+            Some("rim-geometry (pivot at the ticks' centre)"),
+            "{name}: {r:?}"
+        );
+        assert_eq!(r.status, Status::Ok, "{name}: {r:?}");
+        let error = (r.value.unwrap() - truth).abs();
+        assert!(error < 0.1 * division, "{name}: {error} off");
+        assert!(error <= 2.0 * r.uncertainty.unwrap(), "{name}: {r:?}");
+    }
+}

@@ -171,9 +171,11 @@ fn sliding_extremes(
     wraps: bool,
     max: bool,
 ) -> Vec<Option<f32>> {
+    let len = len.max(1);
+    // The samples the windows cover, padded with the identity to whole blocks.
     let row = |identity: f32| {
-        let span = count + len.max(1) - 1;
-        (0..span.div_ceil(len.max(1)) * len.max(1))
+        let span = count + len - 1;
+        (0..span.div_ceil(len) * len)
             .map(|j| {
                 if j < span {
                     sample_at(values, first + j as isize, wraps).unwrap_or(identity)

@@ -257,6 +257,30 @@ fn a_small_dial_without_template_is_located_in_a_zoomed_view() {
     assert_eq!(wrong_ok, 0, "{summary}");
 }
 
+/// View `i` of `family` in `gaugebot bench read`'s unseen-design cells (seed 2026): the
+/// random design's spec with its template taken away (read from the dial's geometry, as a
+/// user's gauge no template fits) and the zoomed frame at 2.5 m.
+fn unseen_view(
+    family: gaugebot_sim::DesignFamily,
+    i: u64,
+) -> (gaugebot_gauge::GaugeSpec, gaugebot_sim::Frame) {
+    use gaugebot_sim::DesignFamily;
+    let f_idx = DesignFamily::ALL.iter().position(|f| *f == family).unwrap() as u64;
+    let seed = 2026 ^ (8 << 40 | f_idx << 32 | i);
+    let mut rng = gaugebot_sim::rng::Rng::new(seed);
+    let mut spec = gaugebot_sim::design::random_design(family, &mut rng, "gauge");
+    let request = SceneRequest {
+        gauge: GaugeChoice::Spec(Box::new(spec.clone())),
+        view: View::Zoomed,
+        occlusion: Some(Occlusion::None),
+        distance_m: Some(2.5),
+        ..SceneRequest::default()
+    };
+    let frame = render_frame(seed, &request, &RenderOptions::default()).unwrap();
+    spec.template = gaugebot_gauge::spec::Template::None;
+    (spec, frame)
+}
+
 /// Random designs of three families, each read from its own spec with the template taken
 /// away (the path of a user's gauge that no template fits): light pointers on dark faces
 /// (5 of these 10 were unread before pointers were also sought by brightness and about
@@ -264,9 +288,7 @@ fn a_small_dial_without_template_is_located_in_a_zoomed_view() {
 /// sector, often under the bezel's shadow). Read or said unread, never wrong with `ok`. The views are those of `gaugebot bench read`'s unseen-designs cells.
 #[test]
 fn unseen_designs_without_template_are_read_or_said_unread() {
-    use gaugebot_gauge::spec::Template;
     use gaugebot_sim::DesignFamily;
-    use gaugebot_sim::design::random_design;
     // (family, fewest read, fewest `ok`): `ok` needs the scale's turn, found from its ticks
     // (dark-face and thermometer: 3 and 2 `ok` before ticks blurred wider than a sharp
     // template's were found, 5 and 4 with them); 2 of the square meters were unread before
@@ -276,7 +298,6 @@ fn unseen_designs_without_template_are_read_or_said_unread() {
         (DesignFamily::Thermometer, 9, 3),
         (DesignFamily::SquareMeter, 9, 4),
     ] {
-        let f_idx = DesignFamily::ALL.iter().position(|f| *f == family).unwrap() as u64;
         let mut t = Tally {
             errors_div: Vec::new(),
             unread: 0,
@@ -285,21 +306,10 @@ fn unseen_designs_without_template_are_read_or_said_unread() {
         let mut within_two_sigma = 0;
         let mut ok = 0;
         for i in 0..10u64 {
-            let seed = 2026 ^ (8 << 40 | f_idx << 32 | i);
-            let mut rng = gaugebot_sim::rng::Rng::new(seed);
-            let mut spec = random_design(family, &mut rng, "gauge");
-            let request = SceneRequest {
-                gauge: GaugeChoice::Spec(Box::new(spec.clone())),
-                view: View::Zoomed,
-                occlusion: Some(Occlusion::None),
-                distance_m: Some(2.5),
-                ..SceneRequest::default()
-            };
-            let frame = render_frame(seed, &request, &RenderOptions::default()).unwrap();
+            let (spec, frame) = unseen_view(family, i);
             let Some(truth) = frame.truth.gauges.first().map(|g| g.value) else {
                 continue;
             };
-            spec.template = Template::None;
             let division = spec.scale.minor_division;
             let r = Reader::new(spec, ReadOptions::default())
                 .unwrap()
@@ -355,27 +365,13 @@ fn unseen_designs_without_template_are_read_or_said_unread() {
 /// square meter `uncertain` by the mount's unknown turn and 0.6 off).
 #[test]
 fn a_pivot_beside_the_tick_ring_moves_to_its_centre() {
-    use gaugebot_gauge::spec::Template;
     use gaugebot_sim::DesignFamily;
-    use gaugebot_sim::design::random_design;
     for (family, i) in [
         (DesignFamily::Thermometer, 18),
         (DesignFamily::SquareMeter, 59),
     ] {
-        let f_idx = DesignFamily::ALL.iter().position(|f| *f == family).unwrap() as u64;
-        let seed = 2026 ^ (8 << 40 | f_idx << 32 | i);
-        let mut rng = gaugebot_sim::rng::Rng::new(seed);
-        let mut spec = random_design(family, &mut rng, "gauge");
-        let request = SceneRequest {
-            gauge: GaugeChoice::Spec(Box::new(spec.clone())),
-            view: View::Zoomed,
-            occlusion: Some(Occlusion::None),
-            distance_m: Some(2.5),
-            ..SceneRequest::default()
-        };
-        let frame = render_frame(seed, &request, &RenderOptions::default()).unwrap();
+        let (spec, frame) = unseen_view(family, i);
         let truth = frame.truth.gauges[0].value;
-        spec.template = Template::None;
         let division = spec.scale.minor_division;
         let r = Reader::new(spec, ReadOptions::default())
             .unwrap()

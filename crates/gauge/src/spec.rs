@@ -141,6 +141,9 @@ pub enum PointerShape {
     Bar,
     /// A thin needle ending in an arrow head.
     Arrow,
+    /// A blade that widens from a third of `width_mm` at the hub to `width_mm` at its
+    /// blunt point (the wide wedges of water-meter dials).
+    Flared,
 }
 
 /// The indicating pointer.
@@ -170,6 +173,25 @@ pub struct Pointer {
     /// pointer's shadow.
     #[serde(default = "default_pointer_lift_mm")]
     pub lift_mm: f64,
+    /// A flat plate over the hub that turns with the pointer (default: none).
+    #[serde(default)]
+    pub hub_plate: Option<HubPlate>,
+}
+
+/// A rectangular plate fixed across a pointer's hub, above the hub cap: some water meters'
+/// pointers carry a metal plate there, wider than the pointer itself.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HubPlate {
+    /// Extent across the pointer, millimetres.
+    pub length_mm: f64,
+    /// Extent along the pointer, millimetres.
+    pub width_mm: f64,
+    /// How far the plate's centre sits behind the pivot, away from the tip, millimetres.
+    #[serde(default)]
+    pub offset_mm: f64,
+    /// Plate colour; drawn with a metallic sheen.
+    pub color: Color,
 }
 
 fn default_pointer_lift_mm() -> f64 {
@@ -620,6 +642,18 @@ impl GaugeSpec {
                 return bad(field, format!("{field} must not be negative"));
             }
         }
+        if let Some(plate) = &p.hub_plate {
+            positive(&[
+                ("pointer.hub_plate.length_mm", plate.length_mm),
+                ("pointer.hub_plate.width_mm", plate.width_mm),
+            ])?;
+            if !(plate.offset_mm.abs() + plate.length_mm.max(plate.width_mm) / 2.0 <= radius) {
+                return bad(
+                    "pointer.hub_plate",
+                    "pointer.hub_plate must lie within the dial".into(),
+                );
+            }
+        }
         let f = &self.face;
         fraction(&[
             ("face.scale_radius", f.scale_radius),
@@ -943,6 +977,28 @@ mod tests {
                 Box::new(|s| s.pointer.length_mm = 80.0),
             ),
             ("pointer.lift_mm", Box::new(|s| s.pointer.lift_mm = -1.0)),
+            (
+                "pointer.hub_plate.width_mm",
+                Box::new(|s| {
+                    s.pointer.hub_plate = Some(HubPlate {
+                        length_mm: 10.0,
+                        width_mm: 0.0,
+                        offset_mm: 0.0,
+                        color: Color([200, 170, 90]),
+                    })
+                }),
+            ),
+            (
+                "pointer.hub_plate",
+                Box::new(|s| {
+                    s.pointer.hub_plate = Some(HubPlate {
+                        length_mm: 10.0,
+                        width_mm: 5.0,
+                        offset_mm: 500.0,
+                        color: Color([200, 170, 90]),
+                    })
+                }),
+            ),
             ("face.scale_radius", Box::new(|s| s.face.scale_radius = 1.5)),
             (
                 "scale.max_angle_deg",

@@ -6,8 +6,8 @@
 
 use gaugebot_gauge::GaugeSpec;
 use gaugebot_gauge::spec::{
-    Color, ColorBand, Face, FontFamily, Housing, HousingShape, Label, Pointer, PointerShape, Scale,
-    SecondScale, Template, TickStyle,
+    Color, ColorBand, Face, FontFamily, Housing, HousingShape, HubPlate, Label, Pointer,
+    PointerShape, Scale, SecondScale, Template, TickStyle,
 };
 use serde::{Deserialize, Serialize};
 
@@ -208,7 +208,7 @@ pub fn random_design(family: DesignFamily, rng: &mut Rng, name: &str) -> GaugeSp
     let length_mm = r * rng.range(0.78, 0.93);
     let width_mm = match shape {
         PointerShape::Needle | PointerShape::Arrow => r * rng.range(0.012, 0.03),
-        PointerShape::Tapered => r * rng.range(0.05, 0.1),
+        PointerShape::Tapered | PointerShape::Flared => r * rng.range(0.05, 0.1),
         PointerShape::Bar => r * rng.range(0.04, 0.07),
     };
     let mut labels = vec![Label {
@@ -282,6 +282,7 @@ pub fn random_design(family: DesignFamily, rng: &mut Rng, name: &str) -> GaugeSp
                 None
             },
             lift_mm: r * rng.range(0.03, 0.08),
+            hub_plate: None,
         },
         face: Face {
             color: face_color,
@@ -324,8 +325,9 @@ pub fn random_design(family: DesignFamily, rng: &mut Rng, name: &str) -> GaugeSp
 }
 
 /// A printed meter dial: one turn 0-10 from 12 o'clock, numerals 0-9, a red pointer (a
-/// teardrop on a large hub, or a needle), and no bezel (or a hairline flush edge), so that
-/// nothing but the printed face tells it from the panel behind.
+/// broad teardrop on a large hub, a wedge under a metal plate, a flared blade, or a
+/// needle), and no bezel (or a hairline flush edge), so that nothing but the printed face
+/// tells it from the panel.
 fn random_meter_dial(rng: &mut Rng, name: &str) -> GaugeSpec {
     let dial_diameter_mm = rng.range(40.0, 130.0);
     let r = dial_diameter_mm / 2.0;
@@ -344,19 +346,63 @@ fn random_meter_dial(rng: &mut Rng, name: &str) -> GaugeSpec {
         Color([200, 25, 25]),
         Color([232, 64, 40]),
     ]);
-    let teardrop = rng.chance(0.65);
-    let pointer = if teardrop {
-        let width_mm = r * rng.range(0.3, 0.5);
+    // The real meters' pointers: a broad teardrop grown out of a large hub, often as wide
+    // as the hub; a long wedge, darker, mostly under a metal plate across its hub; a blade
+    // that flares out to a blunt end; or a thin needle.
+    let style = rng.range(0.0, 1.0);
+    let pointer = if style < 0.45 {
+        let hub_diameter_mm = r * rng.range(0.45, 0.8);
+        let width_mm = hub_diameter_mm * rng.range(0.6, 1.0);
         Pointer {
             shape: PointerShape::Tapered,
             color: red,
-            length_mm: r * rng.range(0.6, 0.8),
+            length_mm: r * rng.range(0.6, 0.85),
             width_mm,
             tail_mm: 0.0,
             tail_width_mm: width_mm,
-            hub_diameter_mm: r * rng.range(0.45, 0.7),
+            hub_diameter_mm,
             hub_color: Some(red),
             lift_mm: r * rng.range(0.02, 0.06),
+            hub_plate: None,
+        }
+    } else if style < 0.7 {
+        let width_mm = r * rng.range(0.6, 0.95);
+        let color = jitter_color(rng, [196, 26, 22], 16.0);
+        let hub_plate = rng.chance(0.75).then(|| HubPlate {
+            length_mm: r * rng.range(0.55, 0.8),
+            width_mm: r * rng.range(0.28, 0.42),
+            offset_mm: r * rng.range(0.0, 0.15),
+            color: if rng.chance(0.7) {
+                jitter_color(rng, [200, 170, 90], 20.0)
+            } else {
+                jitter_color(rng, [196, 196, 188], 16.0)
+            },
+        });
+        Pointer {
+            shape: PointerShape::Tapered,
+            color,
+            length_mm: r * rng.range(0.8, 0.98),
+            width_mm,
+            tail_mm: 0.0,
+            tail_width_mm: width_mm,
+            hub_diameter_mm: r * rng.range(0.5, 0.75),
+            hub_color: Some(color),
+            lift_mm: r * rng.range(0.02, 0.06),
+            hub_plate,
+        }
+    } else if style < 0.85 {
+        let width_mm = r * rng.range(0.3, 0.55);
+        Pointer {
+            shape: PointerShape::Flared,
+            color: red,
+            length_mm: r * rng.range(0.65, 0.85),
+            width_mm,
+            tail_mm: 0.0,
+            tail_width_mm: width_mm,
+            hub_diameter_mm: r * rng.range(0.2, 0.4),
+            hub_color: Some(red),
+            lift_mm: r * rng.range(0.02, 0.06),
+            hub_plate: None,
         }
     } else {
         let width_mm = r * rng.range(0.03, 0.07);
@@ -374,6 +420,7 @@ fn random_meter_dial(rng: &mut Rng, name: &str) -> GaugeSpec {
             hub_diameter_mm: r * rng.range(0.1, 0.22),
             hub_color: Some(if rng.chance(0.5) { ink } else { red }),
             lift_mm: r * rng.range(0.02, 0.06),
+            hub_plate: None,
         }
     };
     let mut labels = Vec::new();
@@ -438,7 +485,7 @@ fn random_meter_dial(rng: &mut Rng, name: &str) -> GaugeSpec {
             ]),
             arc: rng.chance(0.7),
             numeral_radius: rng.range(0.6, 0.74),
-            numeral_mm: r * rng.range(0.2, 0.3),
+            numeral_mm: r * rng.range(0.2, 0.36),
             font: *rng.pick(&[
                 FontFamily::Sans,
                 FontFamily::SansBold,
@@ -542,7 +589,7 @@ mod tests {
     }
 
     #[test]
-    fn meter_dials_turn_once_with_a_red_pointer_and_mostly_no_bezel() {
+    fn meter_dials_turn_once_with_a_broad_red_pointer_and_mostly_no_bezel() {
         let mut rng = Rng::new(21);
         let designs: Vec<GaugeSpec> = (0..100)
             .map(|_| random_design(DesignFamily::MeterDial, &mut rng, "m"))
@@ -554,7 +601,7 @@ mod tests {
                 d.to_toml_string()
             );
             let [r, g, b] = d.pointer.color.0;
-            assert!(r > 190 && g < 80 && b < 60, "{:?}", d.pointer.color);
+            assert!(r > 160 && g < 80 && b < 60, "{:?}", d.pointer.color);
             assert!(d.housing.bezel_width_mm <= d.dial_diameter_mm * 0.025);
         }
         let bare = designs
@@ -562,6 +609,22 @@ mod tests {
             .filter(|d| d.housing.bezel_width_mm == 0.0)
             .count();
         assert!((30..=70).contains(&bare), "{bare}");
+        // Most pointers are as broad as the real meters' (a third of the radius or more).
+        let broad = designs
+            .iter()
+            .filter(|d| d.pointer.width_mm >= 0.3 * d.dial_diameter_mm / 2.0)
+            .count();
+        assert!((70..=95).contains(&broad), "{broad}");
+        let flared = designs
+            .iter()
+            .filter(|d| d.pointer.shape == PointerShape::Flared)
+            .count();
+        assert!((5..=30).contains(&flared), "{flared}");
+        let plated = designs
+            .iter()
+            .filter(|d| d.pointer.hub_plate.is_some())
+            .count();
+        assert!((8..=30).contains(&plated), "{plated}");
     }
 
     #[test]

@@ -1,16 +1,21 @@
 //! The pointer, its hub cap and its shadow.
 
 use tiny_skia::{
-    GradientStop, Path, PathBuilder, Pixmap, Point, RadialGradient, SpreadMode, Transform,
+    GradientStop, LinearGradient, Path, PathBuilder, Pixmap, Point, RadialGradient, SpreadMode,
+    Transform,
 };
 
 use super::raster::{self, View};
-use crate::spec::{Color, GaugeSpec, PointerShape};
+use crate::spec::{Color, GaugeSpec, HubPlate, PointerShape};
 
 /// A needle's pointed end is this many widths long.
 const NEEDLE_TIP_IN_WIDTHS: f64 = 2.0;
 /// A bar's pointed end is this many widths long.
 const BAR_TIP_IN_WIDTHS: f64 = 1.2;
+/// A flared blade's width at the hub, as a fraction of its full width...
+const FLARE_HUB_FRACTION: f64 = 1.0 / 3.0;
+/// ...and its blunt point's length in full widths.
+const FLARE_TIP_IN_WIDTHS: f64 = 0.25;
 /// An arrow head is this many needle widths across...
 const ARROW_HEAD_WIDTH_IN_WIDTHS: f64 = 4.0;
 /// ...and this many long.
@@ -47,6 +52,10 @@ fn outline_mm(spec: &GaugeSpec) -> Vec<[f64; 2]> {
         }
         PointerShape::Tapered => {
             vec![[-hw, 0.0], [-hw * TAPER_TIP_FRACTION, -len]]
+        }
+        PointerShape::Flared => {
+            let tip = (FLARE_TIP_IN_WIDTHS * w).min(len / 2.0);
+            vec![[-hw * FLARE_HUB_FRACTION, 0.0], [-hw, -(len - tip)]]
         }
         PointerShape::Arrow => {
             let head_w = (ARROW_HEAD_WIDTH_IN_WIDTHS * w).min(ARROW_HEAD_MAX_FRACTION * len);
@@ -87,16 +96,61 @@ fn outline_mm(spec: &GaugeSpec) -> Vec<[f64; 2]> {
     outline
 }
 
+/// Pixels from the pointer's own frame (millimetres, tip up) at `angle_deg`.
+fn image_from_pointer(view: &View, angle_deg: f64) -> Transform {
+    let ppm = view.px_per_mm as f32;
+    // Rotating the frame clockwise by the angle (y down) turns "up" into (sin, -cos).
+    Transform::from_scale(ppm, ppm)
+        .post_rotate(angle_deg as f32)
+        .post_translate(view.pivot_px[0] as f32, view.pivot_px[1] as f32)
+}
+
 /// The pointer outline in pixels at `angle_deg`.
 fn pointer_path(spec: &GaugeSpec, view: &View, angle_deg: f64) -> Option<Path> {
     let mut pb = PathBuilder::new();
     raster::push_polygon(&mut pb, &outline_mm(spec));
-    let ppm = view.px_per_mm as f32;
-    // Rotating the frame clockwise by the angle (y down) turns "up" into (sin, -cos).
-    let image_from_pointer = Transform::from_scale(ppm, ppm)
-        .post_rotate(angle_deg as f32)
-        .post_translate(view.pivot_px[0] as f32, view.pivot_px[1] as f32);
-    pb.finish()?.transform(image_from_pointer)
+    pb.finish()?.transform(image_from_pointer(view, angle_deg))
+}
+
+/// Draws the hub plate, if the pointer has one: a rectangle across the hub with a
+/// brushed-metal sheen that runs along its length.
+fn draw_hub_plate(canvas: &mut Pixmap, plate: &HubPlate, view: &View, angle_deg: f64) {
+    let (hl, hw, off) = (plate.length_mm / 2.0, plate.width_mm / 2.0, plate.offset_mm);
+    let corners = [
+        [-hl, off - hw],
+        [hl, off - hw],
+        [hl, off + hw],
+        [-hl, off + hw],
+    ];
+    let mut pb = PathBuilder::new();
+    raster::push_polygon(&mut pb, &corners);
+    let to_image = image_from_pointer(view, angle_deg);
+    let Some(path) = pb.finish().and_then(|p| p.transform(to_image)) else {
+        return;
+    };
+    let mut ends = [
+        Point::from_xy(-hl as f32, off as f32),
+        Point::from_xy(hl as f32, off as f32),
+    ];
+    to_image.map_points(&mut ends);
+    let c = plate.color;
+    let stops = vec![
+        GradientStop::new(0.0, raster::opaque(raster::mix(c, Color::BLACK, 0.3))),
+        GradientStop::new(0.35, raster::opaque(raster::mix(c, Color::WHITE, 0.45))),
+        GradientStop::new(0.6, raster::opaque(c)),
+        GradientStop::new(1.0, raster::opaque(raster::mix(c, Color::BLACK, 0.4))),
+    ];
+    let paint = match LinearGradient::new(
+        ends[0],
+        ends[1],
+        stops,
+        SpreadMode::Pad,
+        Transform::identity(),
+    ) {
+        Some(shader) => raster::paint(shader),
+        None => raster::solid(c),
+    };
+    raster::fill(canvas, &path, &paint, None);
 }
 
 /// Draws pointer and hub cap onto `canvas`.
@@ -107,11 +161,16 @@ pub(super) fn draw_pointer(canvas: &mut Pixmap, spec: &GaugeSpec, view: &View, a
     }
     let hub_color = p.hub_color.unwrap_or(p.color);
     let r = p.hub_diameter_mm / 2.0 * view.px_per_mm;
-    let Some(hub) = raster::circle(view.pivot_px, r) else {
-        return;
-    };
-    // A domed cap lit from the upper left.
-    let c = view.pivot_px;
+    if let Some(hub) = raster::circle(view.pivot_px, r) {
+        draw_hub_cap(canvas, &hub, hub_color, view.pivot_px, r);
+    }
+    if let Some(plate) = &p.hub_plate {
+        draw_hub_plate(canvas, plate, view, angle_deg);
+    }
+}
+
+/// A domed cap lit from the upper left.
+fn draw_hub_cap(canvas: &mut Pixmap, hub: &Path, hub_color: Color, c: [f64; 2], r: f64) {
     let light = Point::from_xy((c[0] - 0.35 * r) as f32, (c[1] - 0.35 * r) as f32);
     let stops = vec![
         GradientStop::new(
@@ -137,7 +196,7 @@ pub(super) fn draw_pointer(canvas: &mut Pixmap, spec: &GaugeSpec, view: &View, a
         Some(shader) => raster::paint(shader),
         None => raster::solid(hub_color),
     };
-    raster::fill(canvas, &hub, &paint, None);
+    raster::fill(canvas, hub, &paint, None);
 }
 
 /// Pointer and hub on a transparent layer.

@@ -4,7 +4,7 @@
 
 use super::*;
 use crate::builtin::{builtin, builtins};
-use crate::spec::{ColorBand, HousingShape, PointerShape, TickStyle};
+use crate::spec::{Color, ColorBand, HousingShape, HubPlate, PointerShape, TickStyle};
 
 fn alpha(img: &RgbaImage, p: [f64; 2]) -> u8 {
     img.get_pixel(p[0] as u32, p[1] as u32)[3]
@@ -52,6 +52,7 @@ fn pointer_lies_along_its_angle_and_not_behind_the_tail() {
             PointerShape::Tapered,
             PointerShape::Bar,
             PointerShape::Arrow,
+            PointerShape::Flared,
         ] {
             spec.pointer.shape = shape;
             let value = spec.scale.min + 0.3 * (spec.scale.max - spec.scale.min);
@@ -85,6 +86,37 @@ fn pointer_lies_along_its_angle_and_not_behind_the_tail() {
             // And a quarter turn away there is no pointer either.
             let side = v.polar_px(angle + 90.0, 0.6 * p.length_mm * v.px_per_mm);
             assert_eq!(alpha(&img, side), 0, "{} {shape:?}", spec.name);
+        }
+    }
+}
+
+#[test]
+fn hub_plate_lies_across_the_pointer_and_turns_with_it() {
+    let mut spec = builtin("paper-type1").unwrap();
+    let r = spec.dial_diameter_mm / 2.0;
+    let plate = HubPlate {
+        length_mm: 0.6 * r,
+        width_mm: 0.2 * r,
+        offset_mm: 0.0,
+        color: Color([200, 170, 90]),
+    };
+    spec.pointer.hub_plate = Some(plate);
+    let size = 256;
+    let v = view(&spec, size);
+    for angle in [0.0, 70.0, 200.0] {
+        let img = render_pointer_at_angle(&spec, angle, size).unwrap();
+        // Across the pointer, inside the plate's half length: the plate's gold.
+        for side in [90.0, -90.0] {
+            let on_plate = v.polar_px(angle + side, 0.4 * plate.length_mm * v.px_per_mm);
+            let px = img.get_pixel(on_plate[0] as u32, on_plate[1] as u32);
+            assert_eq!(px[3], 255, "{angle} {side}: {px:?}");
+            assert!(
+                px[0] > px[2] + 40 && px[1] > px[2] + 20,
+                "{angle} {side}: {px:?}"
+            );
+            // Past its end, nothing.
+            let past = v.polar_px(angle + side, (plate.length_mm / 2.0 + 1.0) * v.px_per_mm);
+            assert_eq!(alpha(&img, past), 0, "{angle} {side}");
         }
     }
 }

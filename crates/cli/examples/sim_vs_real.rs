@@ -2,8 +2,9 @@
 //! `testdata/real`, so a person can judge what the simulator still gets wrong.
 //!
 //! Rows, top to bottom: six real water-meter dials; six simulated `water-meter-dial`
-//! views; the two real `psi-200` photos and four simulated `psi-200` views; six simulated
-//! zoomed views of the paper's types in the four lighting scenes.
+//! views; six random `meter-dial` designs (the detector's stand-in for the real dials); the
+//! two real `psi-200` photos and four simulated `psi-200` views; six simulated zoomed views
+//! of the paper's types in the four lighting scenes.
 //!
 //! Run: `cargo run --release --example sim_vs_real` (from the repository root).
 
@@ -54,6 +55,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     rows.push(row);
     rows.push(simulated("water-meter-dial", &[1, 2, 3, 4, 5, 6])?);
+    rows.push(
+        [9, 10, 11, 13, 14, 16]
+            .iter()
+            .map(|&s| {
+                let families = vec![gaugebot_sim::DesignFamily::MeterDial];
+                zoomed_choice(GaugeChoice::Random(families), s, None, true)
+            })
+            .collect::<Result<_, _>>()?,
+    );
     let mut psi = vec![
         tile(&open_any(&real.join("intel-psi-gauge/images/gauge-1.jpg"))?),
         tile(&open_any(&real.join("intel-psi-gauge/images/gauge-2.jpg"))?),
@@ -103,8 +113,18 @@ fn zoomed(
     lighting: Option<LightingScene>,
     crop: bool,
 ) -> Result<RgbImage, Box<dyn std::error::Error>> {
+    let spec = gaugebot_gauge::builtin(name)?;
+    zoomed_choice(GaugeChoice::Spec(Box::new(spec)), seed, lighting, crop)
+}
+
+fn zoomed_choice(
+    gauge: GaugeChoice,
+    seed: u64,
+    lighting: Option<LightingScene>,
+    crop: bool,
+) -> Result<RgbImage, Box<dyn std::error::Error>> {
     let request = SceneRequest {
-        gauge: GaugeChoice::Spec(Box::new(gaugebot_gauge::builtin(name)?)),
+        gauge,
         view: View::Zoomed,
         lighting,
         occlusion: Some(Occlusion::None),

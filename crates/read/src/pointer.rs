@@ -1047,12 +1047,28 @@ pub fn otsu_threshold(values: &[f32]) -> f32 {
 /// at 0.35 / 0.45 / 0.5 / 0.6) and checked on the other half (0.072 -> 0.065).
 pub const HUB_REACH: f64 = 0.45;
 
+/// Which end of a wide pointer's blob is its tip.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TipEnd {
+    /// The narrower end: needles, wedges and teardrops, whose round hub is wider than the
+    /// point, and pointers with a heavy counterweight.
+    Narrower,
+    /// The wider end: blades that flare from a slim root to a broad point.
+    Wider,
+}
+
 /// The axis of a wide pointer from the pointer-like samples of a grid over the dial:
 /// `points` are `(x_mm, y_mm, likeness)`. The principal axis of the blob passes through
-/// pivot and tip whatever the pivot's estimate; the tip is the narrower end (measured from
-/// the pivot, the origin of `points`) or, when both ends are about as wide, the end of the
-/// long tail, since a wedge's or teardrop's mass gathers at the pivot end.
-pub fn blob_axis(points: &[(f64, f64, f32)], min_likeness: f32, cell_mm2: f64) -> Option<BlobAxis> {
+/// pivot and tip whatever the pivot's estimate; the tip is the end that `tip` names
+/// (widths measured from the pivot, the origin of `points`) or, when both ends are about
+/// as wide, the end of the long tail, since a wedge's or teardrop's mass gathers at the
+/// pivot end.
+pub fn blob_axis(
+    points: &[(f64, f64, f32)],
+    min_likeness: f32,
+    cell_mm2: f64,
+    tip: TipEnd,
+) -> Option<BlobAxis> {
     let kept: Vec<(f64, f64, f64)> = points
         .iter()
         .filter(|p| p.2 >= min_likeness)
@@ -1083,9 +1099,8 @@ pub fn blob_axis(points: &[(f64, f64, f32)], min_likeness: f32, cell_mm2: f64) -
         .map(|&(x, y, w)| w * ((x - mx) * dx + (y - my) * dy).powi(3))
         .sum::<f64>()
         / sw;
-    // The tip is the narrower end: true of needles, wedges, teardrops (the hub is round and
-    // wide) and of pointers with a heavy counterweight. Ends are measured from the pivot
-    // (the origin); when both are about as wide, the tip is the end of the long tail.
+    // Ends are measured from the pivot (the origin); when both are about as wide, the tip
+    // is the end of the long tail.
     let along_across: Vec<(f64, f64)> = kept
         .iter()
         .map(|&(x, y, _)| (x * dx + y * dy, (x * -dy + y * dx).abs()))
@@ -1109,8 +1124,8 @@ pub fn blob_axis(points: &[(f64, f64, f32)], min_likeness: f32, cell_mm2: f64) -
         (w.len() >= 3).then(|| w.iter().sum::<f64>() / w.len() as f64)
     };
     let forward = match (end_width(true), end_width(false)) {
-        (Some(f), Some(b)) if f < b * 0.9 => true,
-        (Some(f), Some(b)) if b < f * 0.9 => false,
+        (Some(f), Some(b)) if f < b * 0.9 => tip == TipEnd::Narrower,
+        (Some(f), Some(b)) if b < f * 0.9 => tip == TipEnd::Wider,
         (Some(_), None) => true,
         (None, Some(_)) => false,
         _ => skew >= 0.0,
@@ -1181,11 +1196,45 @@ mod blob_tests {
                     pts.push((x, y, if inside || hub { 1.0 } else { 0.0 }));
                 }
             }
-            let b = blob_axis(&pts, 0.5, 0.01).unwrap();
+            let b = blob_axis(&pts, 0.5, 0.01, TipEnd::Narrower).unwrap();
             assert!(
                 wrap_deg(b.angle_deg - angle).abs() < 1.0,
                 "{angle}: {}",
                 b.angle_deg
+            );
+        }
+    }
+
+    /// A blade slim at the hub and broad at its blunt point points at its wide end when
+    /// told so, and the other way when not.
+    #[test]
+    fn a_flared_blade_points_at_its_wide_end() {
+        for angle in [10.0f64, 100.0, 200.0, 300.0] {
+            let a = angle.to_radians();
+            let (ux, uy) = (a.sin(), -a.cos());
+            let mut pts = Vec::new();
+            for i in -80..80 {
+                for j in -80..80 {
+                    let (x, y) = (i as f64 * 0.1, j as f64 * 0.1);
+                    let along = x * ux + y * uy;
+                    let across = (x * -uy + y * ux).abs();
+                    // 0.6 mm wide at the pivot, 1.8 mm at 6 mm out.
+                    let inside = (0.0..6.0).contains(&along) && across < 0.3 + 0.2 * along;
+                    let hub = x.hypot(y) < 0.6;
+                    pts.push((x, y, if inside || hub { 1.0 } else { 0.0 }));
+                }
+            }
+            let wide = blob_axis(&pts, 0.5, 0.01, TipEnd::Wider).unwrap();
+            assert!(
+                wrap_deg(wide.angle_deg - angle).abs() < 1.0,
+                "{angle}: {}",
+                wide.angle_deg
+            );
+            let narrow = blob_axis(&pts, 0.5, 0.01, TipEnd::Narrower).unwrap();
+            assert!(
+                wrap_deg(narrow.angle_deg - angle - 180.0).abs() < 1.0,
+                "{angle}: {}",
+                narrow.angle_deg
             );
         }
     }
@@ -1210,7 +1259,7 @@ mod blob_tests {
                     pts.push((x + px, y + py, if inside || hub { 1.0 } else { 0.0 }));
                 }
             }
-            let b = blob_axis(&pts, 0.5, 0.01).unwrap();
+            let b = blob_axis(&pts, 0.5, 0.01, TipEnd::Narrower).unwrap();
             // From the origin, the tip (its centroid about 4.5 mm out) is 7-8 degrees off;
             // one pass about the origin takes away more than half of that.
             let seen_from_origin = (px + 4.5 * ux).atan2(-(py + 4.5 * uy)).to_degrees();

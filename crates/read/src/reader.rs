@@ -17,7 +17,7 @@ use crate::error::ReadError;
 use crate::gray::{GrayF32, gray_from_rgb};
 use crate::locate::{DialRegion, LocateOptions, PointerFootprint, locate_by_pointer};
 use crate::pointer::{
-    PointerContrast, column_scores, depths, fit_axis, likeness_from_depths, peaks, wrap_deg,
+    PointerContrast, TipEnd, column_scores, depths, fit_axis, likeness_from_depths, peaks, wrap_deg,
 };
 use crate::polar::{FaceToImage, PolarRays, sample_polar};
 use crate::reading::{Evidence, Reading, Status, Timings};
@@ -101,6 +101,8 @@ pub struct Reader {
     template: Option<PreparedTemplate>,
     pointer_contrast: PointerContrast,
     tick_contrast: PointerContrast,
+    /// Which end of a wide coloured pointer's blob is its tip.
+    tip_end: TipEnd,
 }
 
 /// Scatter of a wide pointer's tip direction that neither the blob's statistics nor the
@@ -132,8 +134,10 @@ impl Reader {
             Template::None => None,
             _ => Some(PreparedTemplate::new(&spec, &options.template)?),
         };
+        let pointer_contrast = PointerContrast::from_spec(&spec);
         Ok(Reader {
-            pointer_contrast: PointerContrast::from_spec(&spec),
+            tip_end: tip_end_of(&spec, pointer_contrast),
+            pointer_contrast,
             tick_contrast: PointerContrast::of_print(spec.face.tick_color, spec.face.color),
             spec,
             options,
@@ -999,33 +1003,12 @@ impl Reader {
         let PointerContrast::Chroma { direction } = self.pointer_contrast else {
             return Err("pointer not found (the blob method needs a coloured pointer)".into());
         };
-        let r = self.spec.dial_diameter_mm / 2.0;
-        let n = 72;
-        let cell = 2.0 * r / n as f64;
-        let mut pts = Vec::with_capacity(n * n);
-        for j in 0..n {
-            for i in 0..n {
-                let x = -r + (i as f64 + 0.5) * cell;
-                let y = -r + (j as f64 + 0.5) * cell;
-                if x.hypot(y) > r * 0.92 {
-                    continue;
-                }
-                let like = map
-                    .image_from_face_mm
-                    .apply([x, y])
-                    .and_then(|q| crate::polar::bilinear_rgb(image, q))
-                    .map(|px| crate::pointer::chroma_likeness(px, direction))
-                    .unwrap_or(0.0);
-                pts.push((x, y, like));
-            }
-        }
-        // A faded or pale pointer is less saturated than a fresh one: the cut between
-        // pointer and face is Otsu's on the likeness over the dial, kept within [0.2, 0.5]
-        // (real crops: 3.5 % unread and MAE 0.074 with a fixed 0.5, 0.1 % and 0.067 with it).
-        let likenesses: Vec<f32> = pts.iter().map(|p| p.2).collect();
-        let cut = crate::pointer::otsu_threshold(&likenesses).clamp(0.2, 0.5);
-        let blob = crate::pointer::blob_axis(&pts, cut, cell * cell)
-            .ok_or("pointer not found (no pointer-coloured area on the dial)")?;
+        let blob = pointer_blob(&self.spec, direction, self.tip_end, |face_mm| {
+            map.image_from_face_mm
+                .apply(face_mm)
+                .and_then(|q| crate::polar::bilinear_rgb(image, q))
+        })
+        .ok_or("pointer not found (no pointer-coloured area on the dial)")?;
         let p = &self.spec.pointer;
         // The blob should be about the pointer's size: far smaller or larger is something else.
         let expected_mm2 = p.length_mm * p.width_mm * 0.5
@@ -1341,6 +1324,70 @@ const HUB_CONTRAST: f32 = 0.08;
 
 /// Hub candidates: small circles (the hub's radius, in the map's scale, within a factor of
 /// two either way) near the map's pivot, within `reach_mm` of it.
+/// The blob of a wide coloured pointer of chromaticity `direction` over the dial, its
+/// colours sampled at face millimetres (pivot at the origin, `+y` down) by `sample`.
+fn pointer_blob(
+    spec: &GaugeSpec,
+    direction: [f32; 3],
+    tip: TipEnd,
+    sample: impl Fn([f64; 2]) -> Option<[f32; 3]>,
+) -> Option<crate::pointer::BlobAxis> {
+    let r = spec.dial_diameter_mm / 2.0;
+    let n = 72;
+    let cell = 2.0 * r / n as f64;
+    let mut pts = Vec::with_capacity(n * n);
+    for j in 0..n {
+        for i in 0..n {
+            let x = -r + (i as f64 + 0.5) * cell;
+            let y = -r + (j as f64 + 0.5) * cell;
+            if x.hypot(y) > r * 0.92 {
+                continue;
+            }
+            let like = sample([x, y])
+                .map(|px| crate::pointer::chroma_likeness(px, direction))
+                .unwrap_or(0.0);
+            pts.push((x, y, like));
+        }
+    }
+    // A faded or pale pointer is less saturated than a fresh one: the cut between
+    // pointer and face is Otsu's on the likeness over the dial, kept within [0.2, 0.5]
+    // (real crops: 3.5 % unread and MAE 0.074 with a fixed 0.5, 0.1 % and 0.067 with it).
+    let likenesses: Vec<f32> = pts.iter().map(|p| p.2).collect();
+    let cut = crate::pointer::otsu_threshold(&likenesses).clamp(0.2, 0.5);
+    crate::pointer::blob_axis(&pts, cut, cell * cell, tip)
+}
+
+/// Which end of the spec's wide coloured pointer is its tip, as its blob shows it: the
+/// spec's own pointer, drawn pointing up on its face colour, is looked at as a photo's
+/// would be, and if the narrower end is the hub (a blade that flares toward its point),
+/// the wider end is the tip. The spec's pointer shapes all have one end clearly wider.
+fn tip_end_of(spec: &GaugeSpec, contrast: PointerContrast) -> TipEnd {
+    let PointerContrast::Chroma { direction } = contrast else {
+        return TipEnd::Narrower;
+    };
+    const SIZE_PX: u32 = 240;
+    let Ok(layer) = gaugebot_gauge::face::render_pointer_at_angle(spec, 0.0, SIZE_PX) else {
+        return TipEnd::Narrower;
+    };
+    let face = spec.face.color.0.map(f32::from);
+    let drawn = RgbImage::from_fn(SIZE_PX, SIZE_PX, |x, y| {
+        let px = layer.get_pixel(x, y).0;
+        let a = f32::from(px[3]) / 255.0;
+        image::Rgb(std::array::from_fn(|i| {
+            (f32::from(px[i]) * a + face[i] * (1.0 - a)).round() as u8
+        }))
+    });
+    let frame = spec.face_frame(SIZE_PX);
+    let (pivot, ppm) = (frame.pivot_px(), frame.px_per_mm);
+    let seen = pointer_blob(spec, direction, TipEnd::Narrower, |[x, y]| {
+        crate::polar::bilinear_rgb(&drawn, [pivot[0] + x * ppm, pivot[1] + y * ppm])
+    });
+    match seen {
+        Some(b) if wrap_deg(b.angle_deg).abs() > 90.0 => TipEnd::Wider,
+        _ => TipEnd::Narrower,
+    }
+}
+
 fn hub_candidates(
     gray: &GrayF32,
     map: &FaceToImage,
@@ -1577,4 +1624,30 @@ impl Stopwatch {
 
 fn ms_since(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1000.0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use gaugebot_gauge::spec::PointerShape;
+
+    /// The tip end comes from the spec's own pointer: the water-meter sub-dial's teardrop
+    /// (a round hub wider than its point) points with its narrow end; the same dial with a
+    /// flared blade on a slim hub with its broad one.
+    #[test]
+    fn the_tip_end_is_read_off_the_specs_own_pointer() {
+        let spec = gaugebot_gauge::builtin("water-meter-dial").unwrap();
+        let contrast = PointerContrast::from_spec(&spec);
+        assert!(matches!(contrast, PointerContrast::Chroma { .. }));
+        assert_eq!(tip_end_of(&spec, contrast), TipEnd::Narrower);
+        let mut flared = spec.clone();
+        flared.pointer.shape = PointerShape::Flared;
+        flared.pointer.width_mm = flared.pointer.length_mm * 0.6;
+        flared.pointer.hub_diameter_mm = flared.pointer.width_mm * 0.5;
+        assert_eq!(tip_end_of(&flared, contrast), TipEnd::Wider);
+        // A dark needle is not read as a blob at all.
+        let needle = gaugebot_gauge::builtin("paper-type1").unwrap();
+        let dark = PointerContrast::from_spec(&needle);
+        assert_eq!(tip_end_of(&needle, dark), TipEnd::Narrower);
+    }
 }

@@ -388,3 +388,26 @@ fn a_pivot_beside_the_tick_ring_moves_to_its_centre() {
         assert!(error <= 2.0 * r.uncertainty.unwrap(), "{name}: {r:?}");
     }
 }
+
+/// Two unseen-design views of `gaugebot bench read` (meter dials 1 and 3) whose pointer is
+/// a flared blade, slim at its hub and broad at its point: its tip is the blob's wider end,
+/// which the spec's own pointer shows. Both were read half a turn off with `ok` while the
+/// narrower end was taken for the tip whatever the shape.
+#[test]
+fn a_flared_blade_points_with_its_broad_end() {
+    use gaugebot_sim::DesignFamily;
+    for i in [1, 3] {
+        let (spec, frame) = unseen_view(DesignFamily::MeterDial, i);
+        assert_eq!(
+            spec.pointer.shape,
+            gaugebot_gauge::spec::PointerShape::Flared
+        );
+        let truth = frame.truth.gauges[0].value;
+        let r = Reader::new(spec, ReadOptions::default())
+            .unwrap()
+            .read(&frame.image);
+        assert_ne!(r.status, Status::Unread, "{i}: {r:?}");
+        let error = (r.value.unwrap() - truth).abs();
+        assert!(error < 0.15, "{i}: {error} dial units off: {r:?}");
+    }
+}

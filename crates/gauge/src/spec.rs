@@ -647,7 +647,9 @@ impl GaugeSpec {
                 ("pointer.hub_plate.length_mm", plate.length_mm),
                 ("pointer.hub_plate.width_mm", plate.width_mm),
             ])?;
-            if !(plate.offset_mm.abs() + plate.length_mm.max(plate.width_mm) / 2.0 <= radius) {
+            // A NaN offset fails the check too.
+            let reach = plate.offset_mm.abs() + plate.length_mm.max(plate.width_mm) / 2.0;
+            if reach.is_nan() || reach > radius {
                 return bad(
                     "pointer.hub_plate",
                     "pointer.hub_plate must lie within the dial".into(),

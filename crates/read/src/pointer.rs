@@ -1000,6 +1000,9 @@ pub struct BlobAxis {
     pub area_mm2: f64,
     /// Elongation: major over minor standard deviation.
     pub elongation: f64,
+    /// How far the blob reaches from the pivot toward the tip, millimetres (its 98th
+    /// percentile along the axis).
+    pub tip_reach_mm: f64,
 }
 
 /// Otsu's threshold of values in `[0, 1]`: the cut that maximises the between-class
@@ -1172,6 +1175,7 @@ pub fn blob_axis(
         angle_sigma_deg: sigma,
         area_mm2: n * cell_mm2,
         elongation: (l1 / l2).sqrt(),
+        tip_reach_mm: reach,
     })
 }
 

@@ -112,6 +112,13 @@ pub struct Reader {
 /// 94.5 % of the other half do (84 % of all without it).
 const TIP_SCATTER_DEG: f64 = 2.0;
 
+/// Least reach of a wide pointer's tip from the pivot, as a share of the pointer's length,
+/// for its direction to stand (`ok`). On the real water-meter crops the least is 0.73 (the
+/// median 1.02); on 100 simulated meter dials read without a template, the six short of 0.6
+/// (0.09-0.56) were read 0.3-12 divisions off, two of them half a turn off with `ok`, and
+/// the rest reached 0.61 or more.
+const MIN_TIP_REACH: f64 = 0.6;
+
 /// Largest distance between the printed ring's centre and the rim circle's, as a share of
 /// the radius, for a reading from the rim to stay `ok` (real water-meter crops with a rim
 /// found: at most 0.038; 200 simulated views: readings beyond 0.15 off by 0.45-0.66 dial
@@ -731,6 +738,9 @@ impl Reader {
             + (step * 0.05).powi(2))
         .sqrt();
         let uncertainty = sigma_deg * slope;
+        if let Some(doubt) = &found.doubt {
+            reasons.push(doubt.clone());
+        }
         if second >= self.options.ambiguity_ratio * best_score {
             // Two pointers about one pivot: no reading to prefer this circle's for.
             dial_doubted = true;
@@ -1037,6 +1047,16 @@ impl Reader {
             + (disagreement.abs() / 2.0).powi(2)
             + TIP_SCATTER_DEG.powi(2))
         .sqrt();
+        // The tip found must lie about the pointer's length from the pivot: far short of
+        // it, the pivot sits along the blade or the ends were taken the wrong way round
+        // (a hub hidden under a plate, a dial assumed centred in its crop), and the
+        // direction may be half a turn off.
+        let doubt = (blob.tip_reach_mm < MIN_TIP_REACH * p.length_mm).then(|| {
+            format!(
+                "the pointer's tip lies {:.0} % of its length from the pivot: its ends or its pivot are in doubt",
+                blob.tip_reach_mm / p.length_mm * 100.0
+            )
+        });
         Ok(PointerFound {
             angle_deg: angle,
             sigma_deg: if sigma.is_finite() { sigma } else { 90.0 },
@@ -1044,6 +1064,7 @@ impl Reader {
             second_score: 0.0,
             second_angle_deg: None,
             width_deg: (p.width_mm / (p.length_mm * 0.6)).to_degrees(),
+            doubt,
         })
     }
 
@@ -1267,6 +1288,7 @@ impl Reader {
             second_score: second.map(|c| c.1).unwrap_or(0.0),
             second_angle_deg: second.map(|c| polar.angle_deg(c.0)),
             width_deg: pointer_width_deg,
+            doubt: None,
         })
     }
 
@@ -1583,6 +1605,8 @@ struct PointerFound {
     second_angle_deg: Option<f64>,
     /// Apparent angular width of the pointer, degrees.
     width_deg: f64,
+    /// Why the direction found may be wrong though the pointer was found.
+    doubt: Option<String>,
 }
 
 /// Change of value per degree of pointer travel at `angle_deg`, in the gauge's unit.

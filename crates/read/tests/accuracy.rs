@@ -411,3 +411,22 @@ fn a_flared_blade_points_with_its_broad_end() {
         assert!(error < 0.15, "{i}: {error} dial units off: {r:?}");
     }
 }
+
+/// Two unseen-design views of `gaugebot bench read` (meter dials 19 and 45) whose wide
+/// pointer's ends were taken the wrong way round, read half a turn off with `ok`: a flared
+/// blade in a view where no rim was found and the dial was assumed centred (the pivot
+/// along the blade), and a wedge whose broad root is hidden under a metal plate. The tip
+/// found lies far short of the pointer's length from the pivot, so neither is `ok` now.
+#[test]
+fn a_tip_short_of_the_pointers_length_is_not_ok() {
+    use gaugebot_sim::DesignFamily;
+    for i in [19, 45] {
+        let (spec, frame) = unseen_view(DesignFamily::MeterDial, i);
+        let r = Reader::new(spec, ReadOptions::default())
+            .unwrap()
+            .read(&frame.image);
+        assert_ne!(r.status, Status::Ok, "{i}: {r:?}");
+        let reason = r.reason.unwrap_or_default();
+        assert!(reason.contains("in doubt"), "{i}: {reason}");
+    }
+}

@@ -1183,23 +1183,35 @@ pub fn blob_axis(
 mod blob_tests {
     use super::*;
 
+    /// A 16 mm square grid of 0.1 mm cells about the pivot: likeness 1 on a round hub of
+    /// `hub_r` mm and where `blade(along, across)` holds for a pointer at `angle_deg`.
+    fn pointer_points(
+        angle_deg: f64,
+        hub_r: f64,
+        blade: impl Fn(f64, f64) -> bool,
+    ) -> Vec<(f64, f64, f32)> {
+        let a = angle_deg.to_radians();
+        let (ux, uy) = (a.sin(), -a.cos());
+        let mut pts = Vec::new();
+        for i in -80..80 {
+            for j in -80..80 {
+                let (x, y) = (i as f64 * 0.1, j as f64 * 0.1);
+                let along = x * ux + y * uy;
+                let across = (x * -uy + y * ux).abs();
+                let inside = blade(along, across) || x.hypot(y) < hub_r;
+                pts.push((x, y, if inside { 1.0 } else { 0.0 }));
+            }
+        }
+        pts
+    }
+
     #[test]
     fn a_wedge_points_at_its_narrow_end() {
         for angle in [10.0f64, 100.0, 200.0, 300.0] {
-            let a = angle.to_radians();
-            let (ux, uy) = (a.sin(), -a.cos());
-            let mut pts = Vec::new();
-            for i in -80..80 {
-                for j in -80..80 {
-                    let (x, y) = (i as f64 * 0.1, j as f64 * 0.1);
-                    let along = x * ux + y * uy;
-                    let across = (x * -uy + y * ux).abs();
-                    // Wide (1.8 mm) at the pivot, a point at 5 mm.
-                    let inside = (0.0..5.0).contains(&along) && across < 1.8 * (1.0 - along / 5.0);
-                    let hub = x.hypot(y) < 1.5;
-                    pts.push((x, y, if inside || hub { 1.0 } else { 0.0 }));
-                }
-            }
+            // Wide (1.8 mm) at the pivot, a point at 5 mm.
+            let pts = pointer_points(angle, 1.5, |along, across| {
+                (0.0..5.0).contains(&along) && across < 1.8 * (1.0 - along / 5.0)
+            });
             let b = blob_axis(&pts, 0.5, 0.01, TipEnd::Narrower).unwrap();
             assert!(
                 wrap_deg(b.angle_deg - angle).abs() < 1.0,
@@ -1214,20 +1226,10 @@ mod blob_tests {
     #[test]
     fn a_flared_blade_points_at_its_wide_end() {
         for angle in [10.0f64, 100.0, 200.0, 300.0] {
-            let a = angle.to_radians();
-            let (ux, uy) = (a.sin(), -a.cos());
-            let mut pts = Vec::new();
-            for i in -80..80 {
-                for j in -80..80 {
-                    let (x, y) = (i as f64 * 0.1, j as f64 * 0.1);
-                    let along = x * ux + y * uy;
-                    let across = (x * -uy + y * ux).abs();
-                    // 0.6 mm wide at the pivot, 1.8 mm at 6 mm out.
-                    let inside = (0.0..6.0).contains(&along) && across < 0.3 + 0.2 * along;
-                    let hub = x.hypot(y) < 0.6;
-                    pts.push((x, y, if inside || hub { 1.0 } else { 0.0 }));
-                }
-            }
+            // 0.6 mm wide at the pivot, 1.8 mm at 6 mm out.
+            let pts = pointer_points(angle, 0.6, |along, across| {
+                (0.0..6.0).contains(&along) && across < 0.3 + 0.2 * along
+            });
             let wide = blob_axis(&pts, 0.5, 0.01, TipEnd::Wider).unwrap();
             assert!(
                 wrap_deg(wide.angle_deg - angle).abs() < 1.0,

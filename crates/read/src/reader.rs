@@ -1344,8 +1344,6 @@ const HUB_MARGIN: f64 = 0.05;
 /// twice as much chroma likeness for a coloured hub.
 const HUB_CONTRAST: f32 = 0.08;
 
-/// Hub candidates: small circles (the hub's radius, in the map's scale, within a factor of
-/// two either way) near the map's pivot, within `reach_mm` of it.
 /// The blob of a wide coloured pointer of chromaticity `direction` over the dial, its
 /// colours sampled at face millimetres (pivot at the origin, `+y` down) by `sample`.
 fn pointer_blob(
@@ -1410,6 +1408,8 @@ fn tip_end_of(spec: &GaugeSpec, contrast: PointerContrast) -> TipEnd {
     }
 }
 
+/// Hub candidates: small circles (the hub's radius, in the map's scale, within a factor of
+/// two either way) near the map's pivot, within `reach_mm` of it.
 fn hub_candidates(
     gray: &GrayF32,
     map: &FaceToImage,

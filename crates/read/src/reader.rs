@@ -1057,6 +1057,13 @@ impl Reader {
                 blob.tip_reach_mm / p.length_mm * 100.0
             )
         });
+        // Ends in doubt: the truth may lie half a turn away, and a 50/50 choice between two
+        // directions 180 degrees apart has a standard deviation of 90.
+        let sigma = if doubt.is_some() {
+            sigma.max(90.0)
+        } else {
+            sigma
+        };
         Ok(PointerFound {
             angle_deg: angle,
             sigma_deg: if sigma.is_finite() { sigma } else { 90.0 },

@@ -422,10 +422,16 @@ fn a_tip_short_of_the_pointers_length_is_not_ok() {
     use gaugebot_sim::DesignFamily;
     for i in [19, 45] {
         let (spec, frame) = unseen_view(DesignFamily::MeterDial, i);
+        let truth = frame.truth.gauges[0].value;
         let r = Reader::new(spec, ReadOptions::default())
             .unwrap()
             .read(&frame.image);
         assert_ne!(r.status, Status::Ok, "{i}: {r:?}");
+        // Its uncertainty holds the half turn: 2.5 dial units, the standard deviation of
+        // a choice between two directions half a turn apart.
+        let error = (r.value.unwrap() - truth).abs();
+        let error = error.min(10.0 - error);
+        assert!(error <= 2.0 * r.uncertainty.unwrap(), "{i}: {r:?}");
         let reason = r.reason.unwrap_or_default();
         assert!(reason.contains("in doubt"), "{i}: {reason}");
     }

@@ -242,6 +242,11 @@ pub struct BenchReadArgs {
     /// truth and the reading, to look at what went wrong with `gaugebot read --spec`.
     #[arg(long, value_name = "DIR")]
     pub save_unseen: Option<PathBuf>,
+    /// Read the unseen-design views a run with `--save-unseen DIR` wrote, each with its
+    /// saved spec and scored against its saved truth, instead of rendering them again
+    /// (seconds instead of minutes: to compare a change to the reader on the same views).
+    #[arg(long, value_name = "DIR", conflicts_with = "save_unseen")]
+    pub views: Option<PathBuf>,
     /// Hide progress bars.
     #[arg(long)]
     pub quiet: bool,

@@ -28,6 +28,12 @@ pub enum PointerContrast {
 }
 
 impl PointerContrast {
+    /// Whether telling this contrast needs the samples' colour (a chromatic pointer's
+    /// hue), not only their brightness.
+    pub fn needs_colour(self) -> bool {
+        matches!(self, PointerContrast::Chroma { .. })
+    }
+
     /// The contrast to look for, from the spec's pointer and face colours.
     pub fn from_spec(spec: &GaugeSpec) -> PointerContrast {
         PointerContrast::between(spec.pointer.color, spec.face.color)
@@ -124,18 +130,17 @@ pub fn depths(polar: &PolarImage, contrast: PointerContrast, background_deg: f64
     // A row covering a whole turn wraps around.
     let wraps = (cols as f64 * polar.step_deg - 360.0).abs() < polar.step_deg * 0.5;
     for r in 0..rows {
-        let row: Vec<Option<[f32; 3]>> = (0..cols).map(|c| polar.at(r, c)).collect();
         match contrast {
             PointerContrast::Chroma { direction } => {
-                for (c, s) in row.iter().enumerate() {
-                    if let Some(px) = s {
-                        out[r * cols + c] = chroma_likeness(*px, direction);
+                for c in 0..cols {
+                    if let Some(px) = polar.at(r, c) {
+                        out[r * cols + c] = chroma_likeness(px, direction);
                     }
                 }
             }
             PointerContrast::Dark | PointerContrast::Light => {
                 let dark = contrast == PointerContrast::Dark;
-                let lum: Vec<Option<f32>> = row.iter().map(|s| s.map(luma)).collect();
+                let lum = polar.luma_row(r);
                 // Window `s` spans `s - half .. s`: the left wall of column `c` is window
                 // `c`, its right wall window `c + 1 + half`.
                 let walls =
@@ -172,18 +177,32 @@ fn sliding_extremes(
     max: bool,
 ) -> Vec<Option<f32>> {
     let len = len.max(1);
-    // The samples the windows cover, padded with the identity to whole blocks.
+    // The samples the windows cover, padded with the identity to whole blocks; a wrapping
+    // row's index steps round the turn instead of taking a remainder per sample.
     let row = |identity: f32| {
         let span = count + len - 1;
-        (0..span.div_ceil(len) * len)
-            .map(|j| {
-                if j < span {
-                    sample_at(values, first + j as isize, wraps).unwrap_or(identity)
+        let n = values.len() as isize;
+        let mut padded = Vec::with_capacity(span.div_ceil(len) * len);
+        if wraps && n > 0 {
+            let mut i = first.rem_euclid(n) as usize;
+            for _ in 0..span {
+                padded.push(values[i].unwrap_or(identity));
+                i += 1;
+                if i == values.len() {
+                    i = 0;
+                }
+            }
+        } else {
+            padded.extend((first..first + span as isize).map(|i| {
+                if (0..n).contains(&i) {
+                    values[i as usize].unwrap_or(identity)
                 } else {
                     identity
                 }
-            })
-            .collect()
+            }));
+        }
+        padded.resize(span.div_ceil(len) * len, identity);
+        padded
     };
     if max {
         block_extremes(
@@ -231,6 +250,7 @@ fn block_extremes(
 
 /// The sample at index `i` of a row: taken modulo the length when `wraps`, `None` off the
 /// row otherwise.
+#[cfg(test)]
 fn sample_at(values: &[Option<f32>], i: isize, wraps: bool) -> Option<f32> {
     let n = values.len() as isize;
     if wraps && n > 0 {
@@ -395,7 +415,7 @@ pub fn fit_axis(
         let ends = [strip.first(), strip.last()]
             .into_iter()
             .flatten()
-            .filter_map(|&c| polar.at(r_idx, c).map(luma))
+            .filter_map(|&c| polar.luma_at(r_idx, c))
             .fold(f32::NAN, f32::max);
         if ends.is_finite() {
             light[r_idx] = ends;
@@ -699,7 +719,7 @@ pub fn wrap_deg(a: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::polar::PolarImage;
+    use crate::polar::{PolarImage, PolarSamples};
 
     #[test]
     fn print_goes_by_brightness_where_it_differs_from_the_face() {
@@ -789,7 +809,7 @@ mod tests {
             step_deg: 0.5,
             columns,
             radii_mm: radii,
-            samples,
+            samples: PolarSamples::Rgb(samples),
         }
     }
 
@@ -833,7 +853,7 @@ mod tests {
             step_deg: step,
             columns,
             radii_mm: radii,
-            samples,
+            samples: PolarSamples::Rgb(samples),
         }
     }
 
@@ -962,7 +982,10 @@ mod tests {
     fn a_broad_shadow_is_not_a_pointer() {
         // A shadow 60 deg wide and a thin pointer elsewhere: the top-hat keeps the pointer.
         let mut polar = synthetic(200.0, 1.5);
-        for (i, s) in polar.samples.iter_mut().enumerate() {
+        let PolarSamples::Rgb(samples) = &mut polar.samples else {
+            unreachable!("sampled in colour")
+        };
+        for (i, s) in samples.iter_mut().enumerate() {
             let a = (i % 720) as f64 * 0.5;
             if (30.0..90.0).contains(&a) {
                 *s = s.map(|p| p.map(|v| v * 0.4));

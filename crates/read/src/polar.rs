@@ -6,6 +6,8 @@
 use gaugebot_geometry::{Homography, RayMap};
 use image::RgbImage;
 
+use crate::gray::GrayF32;
+
 /// A polar grid of samples: `columns` angles by `rows` radii, row-major by radius.
 #[derive(Debug, Clone)]
 pub struct PolarImage {
@@ -17,8 +19,18 @@ pub struct PolarImage {
     pub columns: usize,
     /// Radius of each row, millimetres from the pivot.
     pub radii_mm: Vec<f64>,
-    /// Linear RGB samples in `[0, 1]`, `rows * columns`; `None` where the ray leaves the image.
-    pub samples: Vec<Option<[f32; 3]>>,
+    /// `rows * columns` samples, `None` where the ray leaves the image.
+    pub samples: PolarSamples,
+}
+
+/// The samples of a polar grid: colours, or only their brightness where that is all a
+/// stage looks at (a third of the sampling's work).
+#[derive(Debug, Clone)]
+pub enum PolarSamples {
+    /// Linear RGB in `[0, 1]`.
+    Rgb(Vec<Option<[f32; 3]>>),
+    /// Rec. 601 luma in `[0, 1]` (as [`crate::gray::gray_from_rgb`]).
+    Luma(Vec<Option<f32>>),
 }
 
 impl PolarImage {
@@ -27,15 +39,50 @@ impl PolarImage {
         self.start_deg + column * self.step_deg
     }
 
-    /// The sample at `(row, column)`.
+    /// The sample at `(row, column)` (a grey one where only luma was sampled).
     pub fn at(&self, row: usize, column: usize) -> Option<[f32; 3]> {
-        self.samples[row * self.columns + column]
+        let i = row * self.columns + column;
+        match &self.samples {
+            PolarSamples::Rgb(s) => s[i],
+            PolarSamples::Luma(s) => s[i].map(|l| [l; 3]),
+        }
+    }
+
+    /// The luma of the sample at `(row, column)`.
+    pub fn luma_at(&self, row: usize, column: usize) -> Option<f32> {
+        let i = row * self.columns + column;
+        match &self.samples {
+            PolarSamples::Rgb(s) => s[i].map(crate::pointer::luma),
+            PolarSamples::Luma(s) => s[i],
+        }
+    }
+
+    /// The luma of a whole row.
+    pub fn luma_row(&self, row: usize) -> Vec<Option<f32>> {
+        let range = row * self.columns..(row + 1) * self.columns;
+        match &self.samples {
+            PolarSamples::Rgb(s) => s[range]
+                .iter()
+                .map(|p| p.map(crate::pointer::luma))
+                .collect(),
+            PolarSamples::Luma(s) => s[range].to_vec(),
+        }
     }
 
     /// Number of radius rows.
     pub fn rows(&self) -> usize {
         self.radii_mm.len()
     }
+}
+
+/// An image as polar grids sample it: its colours, and its grey (Rec. 601 luma, as
+/// [`crate::gray::gray_from_rgb`] makes it) for grids that look at brightness only.
+#[derive(Debug, Clone, Copy)]
+pub struct PolarSource<'a> {
+    /// The colour image.
+    pub rgb: &'a RgbImage,
+    /// Its grey version, the same size.
+    pub gray: &'a GrayF32,
 }
 
 /// Maps front-view millimetres (x right, y down from the pivot) to image pixels.
@@ -81,16 +128,23 @@ impl FaceToImage {
     }
 }
 
-/// Samples `image` on a polar grid through `map`.
+/// Samples `source` on a polar grid through `map`: colours, or only luma where
+/// `colour` is false.
 pub fn sample_polar(
-    image: &RgbImage,
+    source: PolarSource,
+    colour: bool,
     map: &FaceToImage,
     start_deg: f64,
     step_deg: f64,
     columns: usize,
     radii_mm: &[f64],
 ) -> PolarImage {
-    PolarRays::new(map, start_deg, step_deg, columns).sample(image, radii_mm)
+    let rays = PolarRays::new(map, start_deg, step_deg, columns);
+    if colour {
+        rays.sample(source.rgb, radii_mm)
+    } else {
+        rays.sample_luma(source.gray, radii_mm)
+    }
 }
 
 /// The columns' rays of a polar grid through a map, prepared once for grids that differ
@@ -132,7 +186,26 @@ impl PolarRays {
             step_deg: self.step_deg,
             columns: self.rays.len(),
             radii_mm: radii_mm.to_vec(),
-            samples,
+            samples: PolarSamples::Rgb(samples),
+        }
+    }
+
+    /// The grey `gray` sampled along the rays at `radii_mm`: the luma [`Self::sample`]
+    /// would give (to rounding), from one channel instead of three.
+    pub fn sample_luma(&self, gray: &GrayF32, radii_mm: &[f64]) -> PolarImage {
+        let mut samples = Vec::with_capacity(self.rays.len() * radii_mm.len());
+        for &r in radii_mm {
+            samples.extend(self.rays.iter().map(|ray| {
+                ray.at(r)
+                    .and_then(|p| crate::gray::sample_bilinear(gray, p[0], p[1]))
+            }));
+        }
+        PolarImage {
+            start_deg: self.start_deg,
+            step_deg: self.step_deg,
+            columns: self.rays.len(),
+            radii_mm: radii_mm.to_vec(),
+            samples: PolarSamples::Luma(samples),
         }
     }
 }
@@ -187,6 +260,38 @@ mod tests {
         assert!((up[0] - 100.0).abs() < 1e-9 && (up[1] - 50.0).abs() < 1e-9);
         let right = map.pixel(90.0, 5.0).unwrap();
         assert!((right[0] - 150.0).abs() < 1e-9 && (right[1] - 100.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn luma_samples_are_the_colour_samples_luma() {
+        let img = RgbImage::from_fn(40, 30, |x, y| {
+            image::Rgb([(x * 6) as u8, (y * 8 + x) as u8, ((x * y) % 256) as u8])
+        });
+        let gray = crate::gray::gray_from_rgb(&img);
+        let map = FaceToImage {
+            image_from_face_mm: Homography::translation(20.0, 15.0)
+                .compose(&Homography::scaling(1.5, 1.2)),
+        };
+        let rays = PolarRays::new(&map, -180.0, 7.5, 48);
+        let radii = [0.0, 3.3, 8.0, 11.0, 30.0];
+        let (colour, grey) = (rays.sample(&img, &radii), rays.sample_luma(&gray, &radii));
+        let mut outside = 0;
+        for r in 0..radii.len() {
+            let row = grey.luma_row(r);
+            for (c, &in_row) in row.iter().enumerate() {
+                match (colour.luma_at(r, c), grey.luma_at(r, c)) {
+                    (Some(a), Some(b)) => {
+                        assert!((a - b).abs() < 1e-5, "({r}, {c}): {a} vs {b}");
+                        assert_eq!(grey.at(r, c), Some([b; 3]), "a grey sample's colour");
+                    }
+                    (None, None) => outside += 1,
+                    other => panic!("({r}, {c}): {other:?}"),
+                }
+                assert_eq!(in_row, grey.luma_at(r, c));
+            }
+        }
+        // The outermost ring leaves the image, the inner ones do not.
+        assert_eq!(outside, 48, "only the 30 mm ring falls outside");
     }
 
     #[test]

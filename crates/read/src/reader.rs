@@ -19,7 +19,7 @@ use crate::locate::{DialRegion, LocateOptions, PointerFootprint, locate_by_point
 use crate::pointer::{
     PointerContrast, TipEnd, column_scores, depths, fit_axis, likeness_from_depths, peaks, wrap_deg,
 };
-use crate::polar::{FaceToImage, PolarRays, sample_polar};
+use crate::polar::{FaceToImage, PolarRays, PolarSource, sample_polar};
 use crate::reading::{Evidence, Reading, Status, Timings};
 use crate::scale::{correct_with_ticks, detect_ticks, match_ticks};
 use crate::template::{PreparedTemplate, TemplateOptions, rectify_by_template};
@@ -438,6 +438,7 @@ impl Reader {
         mut watch: Stopwatch,
     ) -> DialAttempt {
         let unit = self.spec.unit.as_str();
+        let source = PolarSource { rgb: image, gray };
         let wide_colour_pointer = self.wide_colour_pointer();
         let circle = rim.circle;
         ev.dial_circle_px = Some([circle.center_px[0], circle.center_px[1], circle.radius_px]);
@@ -542,7 +543,7 @@ impl Reader {
             // centre, which a deep bezel, a housing's edge or a steep view moves off the
             // pointer's own; the hub, a small disc of known size, is where the pointer
             // turns. Each hub candidate's pointer search is scored and the best kept.
-            let choice = self.find_pointer_band_about_hub(image, gray, &map);
+            let choice = self.find_pointer_band_about_hub(source, &map);
             if let Some(pivot) = choice.hub {
                 map = map.with_pivot_at(pivot);
                 ev.hub_center_px = Some(pivot);
@@ -576,7 +577,7 @@ impl Reader {
             }
             choice.found
         } else {
-            self.find_pointer_band(image, &map)
+            self.find_pointer_band(source, &map)
         };
         watch.lap(&mut t, "pointer");
         ev.image_from_face_mm = Some(map.image_from_face_mm.to_rows());
@@ -613,7 +614,15 @@ impl Reader {
             let span = div_deg * 4.0;
             let tstep = self.options.tick_step_deg.min(div_deg / 8.0);
             let tcols = (2.0 * span / tstep).round() as usize;
-            let tick_polar = sample_polar(image, &map, angle - span, tstep, tcols, &tick_radii);
+            let tick_polar = sample_polar(
+                source,
+                self.tick_contrast.needs_colour(),
+                &map,
+                angle - span,
+                tstep,
+                tcols,
+                &tick_radii,
+            );
             let tick_width_deg = (f.minor_tick_width_mm / r_outer).to_degrees();
             let bg = (tick_width_deg * 3.0).max(div_deg * 0.4).min(div_deg * 0.8);
             let detected = detect_ticks(
@@ -655,11 +664,11 @@ impl Reader {
             roll_sigma_deg = MOUNTING_ROLL_SIGMA_DEG;
             if self.options.use_ticks
                 && let Some((roll, recentred)) =
-                    self.scale_roll(image, &map, angle, pointer_width_deg)
+                    self.scale_roll(source, &map, angle, pointer_width_deg)
             {
                 // About the ticks' own centre the pointer is measured again: its angle
                 // about the pivot before carries that pivot's error, the turn does not.
-                let again = recentred.map(|m| (self.find_pointer_band(image, &m), m));
+                let again = recentred.map(|m| (self.find_pointer_band(source, &m), m));
                 match again {
                     Some((Ok(f), m)) if f.score >= self.options.min_pointer_score => {
                         angle = f.angle_deg;
@@ -858,14 +867,14 @@ impl Reader {
     /// that centre comes with it.
     fn scale_roll(
         &self,
-        image: &RgbImage,
+        source: PolarSource,
         map: &FaceToImage,
         pointer_deg: f64,
         pointer_width_deg: f64,
     ) -> Option<(crate::scale::ScaleRoll, Option<FaceToImage>)> {
         let spec = &self.spec;
         let (first, k) = self.scale_roll_about(
-            image,
+            source,
             map,
             pointer_deg,
             pointer_width_deg,
@@ -886,7 +895,7 @@ impl Reader {
         for _ in 0..RECENTRE_ROUNDS {
             map = map.with_pivot_at(map.image_from_face_mm.apply(centre)?);
             let Some((roll, _)) = self.scale_roll_about(
-                image,
+                source,
                 &map,
                 pointer_deg,
                 pointer_width_deg,
@@ -913,7 +922,7 @@ impl Reader {
     /// radius over the spec's, in the map's millimetres).
     fn scale_roll_about(
         &self,
-        image: &RgbImage,
+        source: PolarSource,
         map: &FaceToImage,
         pointer_deg: f64,
         pointer_width_deg: f64,
@@ -943,7 +952,11 @@ impl Reader {
                     k * (r_outer - (from_mm + (to_mm - from_mm) * i as f64 / (rows - 1) as f64))
                 })
                 .collect();
-            rays.sample(image, &radii)
+            if self.tick_contrast.needs_colour() {
+                rays.sample(source.rgb, &radii)
+            } else {
+                rays.sample_luma(source.gray, &radii)
+            }
         };
         let fine = rays(step);
         let band = |k: f64, from_mm: f64, to_mm: f64| -> Vec<f64> {
@@ -1080,12 +1093,8 @@ impl Reader {
     /// the pointer that covers more of its length, the map's own pivot on a tie. Hubs
     /// farther than a third of the pointer's length are tried only when no pointer with a
     /// hub turned up nearer, and only one with a hub at it is taken from there.
-    fn find_pointer_band_about_hub(
-        &self,
-        image: &RgbImage,
-        gray: &GrayF32,
-        map: &FaceToImage,
-    ) -> PivotChoice {
+    fn find_pointer_band_about_hub(&self, source: PolarSource, map: &FaceToImage) -> PivotChoice {
+        let (image, gray) = (source.rgb, source.gray);
         let p = &self.spec.pointer;
         let near_mm = p.length_mm / 3.0;
         let reach_mm = near_mm.max(self.spec.dial_diameter_mm / 2.0 * HUB_REACH);
@@ -1148,12 +1157,12 @@ impl Reader {
         for far in [false, true] {
             for &contrast in &contrasts {
                 if !far {
-                    let found = self.find_pointer_band_by(image, map, contrast);
+                    let found = self.find_pointer_band_by(source, map, contrast);
                     consider(&mut best, found, None, map);
                 }
                 for hub in hubs.iter().filter(|h| is_far(h) == far) {
                     let moved = (*map).with_pivot_at(hub.center_px);
-                    let found = self.find_pointer_band_by(image, &moved, contrast);
+                    let found = self.find_pointer_band_by(source, &moved, contrast);
                     consider(&mut best, found, Some(hub), &moved);
                 }
                 if best.found.is_ok() && best.has_hub {
@@ -1230,16 +1239,16 @@ impl Reader {
     /// least-squares axis.
     fn find_pointer_band(
         &self,
-        image: &RgbImage,
+        source: PolarSource,
         map: &FaceToImage,
     ) -> Result<PointerFound, String> {
-        self.find_pointer_band_by(image, map, self.pointer_contrast)
+        self.find_pointer_band_by(source, map, self.pointer_contrast)
     }
 
     /// [`Self::find_pointer_band`] with the pointer told from the face by `contrast`.
     fn find_pointer_band_by(
         &self,
-        image: &RgbImage,
+        source: PolarSource,
         map: &FaceToImage,
         contrast: PointerContrast,
     ) -> Result<PointerFound, String> {
@@ -1256,7 +1265,15 @@ impl Reader {
             .collect();
         let step = self.options.pointer_step_deg;
         let columns = (360.0 / step).round() as usize;
-        let polar = sample_polar(image, map, 0.0, step, columns, &radii);
+        let polar = sample_polar(
+            source,
+            contrast.needs_colour(),
+            map,
+            0.0,
+            step,
+            columns,
+            &radii,
+        );
         // Background window: a few pointer widths of arc at mid-band.
         let mid = (r_in + r_out) / 2.0;
         let pointer_width_deg = (p.width_mm.max(0.3) / mid).to_degrees();

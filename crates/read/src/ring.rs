@@ -102,36 +102,56 @@ pub fn thin_print_darkness(gray: &GrayF32, half_px: usize) -> GrayF32 {
     GrayF32::from_raw(gray.width(), gray.height(), dark).expect("one sample per pixel")
 }
 
-/// Darkness and weight, premultiplied, in one buffer of pairs so that a sample costs one
-/// set of bilinear indices for both.
+/// Darkness and weight, premultiplied, for sampling: in one buffer of pairs so that a
+/// sample costs one set of bilinear indices for both, or, where every pixel weighs the
+/// same, the darkness alone (half the memory, which the samples' scattered reads are
+/// bound by; the same sums, as a bilinear mix of equal weights is that weight).
 struct Weighted {
     width: usize,
     height: usize,
+    values: WeightedValues,
+}
+
+enum WeightedValues {
     /// `(darkness * weight, weight)` per pixel, row-major.
-    pairs: Vec<[f32; 2]>,
+    Pairs(Vec<[f32; 2]>),
+    /// Darkness per pixel, row-major, every pixel of this weight.
+    Uniform { dark: Vec<f32>, weight: f32 },
+}
+
+/// Where a bilinear sample falls: the top-left pixel's index and the fractions.
+#[derive(Clone, Copy)]
+struct Tap {
+    i: usize,
+    tx: f32,
+    ty: f32,
 }
 
 impl Weighted {
     fn new(dark: &GrayF32, weight: Option<&GrayF32>) -> Weighted {
-        let pairs = match weight {
-            Some(weight) => dark
-                .as_raw()
-                .iter()
-                .zip(weight.as_raw())
-                .map(|(&d, &w)| [d * w, w])
-                .collect(),
-            None => dark.as_raw().iter().map(|&d| [d, 1.0]).collect(),
+        let values = match weight {
+            Some(weight) => WeightedValues::Pairs(
+                dark.as_raw()
+                    .iter()
+                    .zip(weight.as_raw())
+                    .map(|(&d, &w)| [d * w, w])
+                    .collect(),
+            ),
+            None => WeightedValues::Uniform {
+                dark: dark.as_raw().clone(),
+                weight: 1.0,
+            },
         };
         Weighted {
             width: dark.width() as usize,
             height: dark.height() as usize,
-            pairs,
+            values,
         }
     }
 
-    /// Bilinear `(darkness * weight, weight)` at continuous coordinates; `None` outside.
+    /// The bilinear tap at continuous coordinates; `None` outside.
     #[inline(always)]
-    fn at(&self, x: f64, y: f64) -> Option<[f32; 2]> {
+    fn tap(&self, x: f64, y: f64) -> Option<Tap> {
         let (fx, fy) = (x - 0.5, y - 0.5);
         if fx < 0.0 || fy < 0.0 || fx > (self.width - 1) as f64 || fy > (self.height - 1) as f64 {
             return None;
@@ -139,16 +159,20 @@ impl Weighted {
         let x0 = (fx as usize).min(self.width - 2);
         let y0 = (fy as usize).min(self.height - 2);
         let (tx, ty) = ((fx - x0 as f64) as f32, (fy - y0 as f64) as f32);
-        let i = y0 * self.width + x0;
-        let (a, b) = (self.pairs[i], self.pairs[i + 1]);
-        let (c, d) = (self.pairs[i + self.width], self.pairs[i + self.width + 1]);
-        let mix = |k: usize| {
-            let top = a[k] + (b[k] - a[k]) * tx;
-            let bottom = c[k] + (d[k] - c[k]) * tx;
-            top + (bottom - top) * ty
-        };
-        Some([mix(0), mix(1)])
+        Some(Tap {
+            i: y0 * self.width + x0,
+            tx,
+            ty,
+        })
     }
+}
+
+/// The bilinear mix of four corner values.
+#[inline(always)]
+fn mix(a: f32, b: f32, c: f32, d: f32, tx: f32, ty: f32) -> f32 {
+    let top = a + (b - a) * tx;
+    let bottom = c + (d - c) * tx;
+    top + (bottom - top) * ty
 }
 
 /// The sharpness of the radial profile of `dark` about `center`: the variance over radii,
@@ -207,14 +231,29 @@ fn sharpness(
     let mut profile = [0.0f64; 96];
     let mut coverage = [0.0f64; 96];
     let radii = radii.min(profile.len());
+    let w = image.width;
     for k in 0..radii {
         let r = search.min_radius_px
             + (search.max_radius_px - search.min_radius_px) * k as f64 / (radii - 1) as f64;
+        let taps = directions
+            .0
+            .iter()
+            .filter_map(|&(dx, dy)| image.tap(center[0] + r * dx, center[1] + r * dy));
         let (mut sum, mut weights) = (0.0f32, 0.0f32);
-        for &(dx, dy) in &directions.0 {
-            if let Some([dw, w]) = image.at(center[0] + r * dx, center[1] + r * dy) {
-                sum += dw;
-                weights += w;
+        match &image.values {
+            WeightedValues::Pairs(pairs) => {
+                for Tap { i, tx, ty } in taps {
+                    let (a, b, c, d) = (pairs[i], pairs[i + 1], pairs[i + w], pairs[i + w + 1]);
+                    sum += mix(a[0], b[0], c[0], d[0], tx, ty);
+                    weights += mix(a[1], b[1], c[1], d[1], tx, ty);
+                }
+            }
+            WeightedValues::Uniform { dark, weight } => {
+                for Tap { i, tx, ty } in taps {
+                    let (a, b, c, d) = (dark[i], dark[i + 1], dark[i + w], dark[i + w + 1]);
+                    sum += mix(a, b, c, d, tx, ty);
+                    weights += weight;
+                }
             }
         }
         profile[k] = if weights > 0.0 {
@@ -262,43 +301,43 @@ pub fn print_ring_centre(
     // then spread over a grid step, so the best cell is near the true centre rather than
     // wherever the grid happens to hit a ring (and sparse angles do not alias with ticks).
     let sigma = (step / 2.0).clamp(1.0, 6.0) as f32;
-    let blurred = {
-        let (p, w) = match weight {
-            Some(weights) => {
-                let premultiplied = dark
-                    .as_raw()
-                    .iter()
-                    .zip(weights.as_raw())
-                    .map(|(&d, &w)| d * w)
-                    .collect();
-                let premultiplied = GrayF32::from_raw(dark.width(), dark.height(), premultiplied)
-                    .expect("one sample per pixel");
-                (
-                    gaussian_blur(&premultiplied, sigma),
-                    gaussian_blur(weights, sigma),
-                )
-            }
-            // No mask: the blurred weight is the same everywhere, the blur of a constant
-            // (one pixel of it takes the same products in the same order as every pixel of
-            // a whole image, edges replicated).
-            None => {
-                let one = gaussian_blur(&GrayF32::from_pixel(1, 1, image::Luma([1.0])), sigma);
-                (
-                    gaussian_blur(dark, sigma),
-                    GrayF32::from_pixel(dark.width(), dark.height(), *one.get_pixel(0, 0)),
-                )
-            }
-        };
-        Weighted {
-            width: image.width,
-            height: image.height,
-            pairs: p
+    let blurred = match weight {
+        Some(weights) => {
+            let premultiplied = dark
                 .as_raw()
                 .iter()
-                .zip(w.as_raw())
-                .map(|(&p, &w)| [p, w])
-                .collect(),
+                .zip(weights.as_raw())
+                .map(|(&d, &w)| d * w)
+                .collect();
+            let premultiplied = GrayF32::from_raw(dark.width(), dark.height(), premultiplied)
+                .expect("one sample per pixel");
+            let (p, w) = (
+                gaussian_blur(&premultiplied, sigma),
+                gaussian_blur(weights, sigma),
+            );
+            WeightedValues::Pairs(
+                p.as_raw()
+                    .iter()
+                    .zip(w.as_raw())
+                    .map(|(&p, &w)| [p, w])
+                    .collect(),
+            )
         }
+        // No mask: the blurred weight is the same everywhere, the blur of a constant (one
+        // pixel of it takes the same products in the same order as every pixel of a whole
+        // image, edges replicated).
+        None => {
+            let one = gaussian_blur(&GrayF32::from_pixel(1, 1, image::Luma([1.0])), sigma);
+            WeightedValues::Uniform {
+                dark: gaussian_blur(dark, sigma).into_raw(),
+                weight: one.get_pixel(0, 0)[0],
+            }
+        }
+    };
+    let blurred = Weighted {
+        width: image.width,
+        height: image.height,
+        values: blurred,
     };
     // Every other direction, as a plain list once (a stepping iterator in the inner loop
     // costs more than the samples' arithmetic).

@@ -567,7 +567,7 @@ mod tests {
             step_deg,
             columns,
             radii_mm: (0..rows).map(|r| 20.0 - r as f64 * 0.2).collect(),
-            samples,
+            samples: crate::polar::PolarSamples::Rgb(samples),
         }
     }
 

@@ -141,14 +141,25 @@ pub fn read(args: &BenchReadArgs) -> anyhow::Result<()> {
         for h in [1.1, 1.5] {
             cells.push((format!("indoor {h} m"), Some(LightingScene::Indoor), h));
         }
-        let families = if wanted(UNSEEN_DESIGNS) {
+        let families = if wanted(UNSEEN_DESIGNS) && args.views.is_none() {
             DesignFamily::ALL.len()
         } else {
             0
         };
         // Each view counts twice on the bar: once rendered, once read; the water-meter
         // sub-dial's views and the unseen designs come last.
-        let total = 2 * (types.len() * cells.len() + 1 + families) * args.count;
+        let saved = match &args.views {
+            Some(dir) => std::fs::read_dir(dir)
+                .map(|entries| {
+                    entries
+                        .filter_map(|e| e.ok())
+                        .filter(|e| e.path().extension().is_some_and(|x| x == "png"))
+                        .count()
+                })
+                .unwrap_or(0),
+            None => 0,
+        };
+        let total = 2 * (types.len() * cells.len() + 1 + families) * args.count + saved;
         let bar = progress(total as u64, args.quiet);
         for &(t_idx, name) in &types {
             let spec = gaugebot_gauge::builtin(name)?;
@@ -221,7 +232,11 @@ pub fn read(args: &BenchReadArgs) -> anyhow::Result<()> {
             );
             report.sim.push(cell);
         }
-        if wanted(UNSEEN_DESIGNS) {
+        if let Some(dir) = &args.views {
+            report
+                .sim
+                .extend(saved_unseen_cells(dir, &pool, &bar, &mut unseen_timings)?);
+        } else if wanted(UNSEEN_DESIGNS) {
             for (f_idx, family) in DesignFamily::ALL.into_iter().enumerate() {
                 let cell =
                     unseen_design_cell(family, f_idx, args, &pool, &bar, &mut unseen_timings)?;
@@ -327,6 +342,65 @@ fn unseen_design_cell(
     Ok(cell.summary(UNSEEN_DESIGNS, family.name(), views.len()))
 }
 
+/// The unseen-design cells of the views [`save_unseen_view`] wrote into `dir`: each
+/// family's `FAMILY-NNN.png` read with its `.toml` spec and scored against the truth in its
+/// `.json`, one cell per family found.
+fn saved_unseen_cells(
+    dir: &Path,
+    pool: &rayon::ThreadPool,
+    bar: &ProgressBar,
+    timings: &mut Vec<Reading>,
+) -> anyhow::Result<Vec<SimCell>> {
+    let mut names: Vec<String> = std::fs::read_dir(dir)
+        .with_context(|| format!("cannot list {}", dir.display()))?
+        .filter_map(|e| e.ok()?.file_name().into_string().ok())
+        .filter(|n| n.ends_with(".png"))
+        .collect();
+    names.sort();
+    let mut cells = Vec::new();
+    for family in DesignFamily::ALL {
+        let prefix = format!("{}-", family.name());
+        let stems: Vec<PathBuf> = names
+            .iter()
+            .filter(|n| {
+                n.strip_prefix(&prefix).is_some_and(|rest| {
+                    rest.trim_end_matches(".png")
+                        .bytes()
+                        .all(|b| b.is_ascii_digit())
+                })
+            })
+            .map(|n| dir.join(n).with_extension(""))
+            .collect();
+        if stems.is_empty() {
+            continue;
+        }
+        let mut cell = CellScore::default();
+        for stem in &stems {
+            let path = |ext: &str| stem.with_extension(ext);
+            let spec = GaugeSpec::from_file(&path("toml"))?;
+            let record: serde_json::Value = serde_json::from_str(
+                &std::fs::read_to_string(path("json"))
+                    .with_context(|| format!("cannot read {}", path("json").display()))?,
+            )
+            .with_context(|| format!("{} is not JSON", path("json").display()))?;
+            let truth = record["truth"].as_f64();
+            let image = image::open(path("png"))
+                .with_context(|| format!("cannot decode {}", path("png").display()))?
+                .to_rgb8();
+            let reader = Reader::new(spec, ReadOptions::default())?;
+            timings.push(cell.read_image(&reader, &image, truth, pool));
+            bar.inc(1);
+        }
+        cells.push(cell.summary(UNSEEN_DESIGNS, family.name(), stems.len()));
+    }
+    anyhow::ensure!(
+        !cells.is_empty(),
+        "no saved views (FAMILY-NNN.png with .toml and .json) in {}",
+        dir.display()
+    );
+    Ok(cells)
+}
+
 /// Writes an unseen design's view (`FAMILY-NNN.png`), its spec without the template
 /// (`.toml`, to read the view again with `gaugebot read --spec`) and the truth beside the
 /// reading (`.json`).
@@ -394,8 +468,19 @@ impl CellScore {
         frame: &gaugebot_sim::Frame,
         pool: &rayon::ThreadPool,
     ) -> Reading {
-        let reading = pool.install(|| reader.read(&frame.image));
         let truth = frame.truth.gauges.first().map(|g| g.value);
+        self.read_image(reader, &frame.image, truth, pool)
+    }
+
+    /// Reads `image` on the one-core `pool` and scores the reading against `truth`.
+    fn read_image(
+        &mut self,
+        reader: &Reader,
+        image: &image::RgbImage,
+        truth: Option<f64>,
+        pool: &rayon::ThreadPool,
+    ) -> Reading {
+        let reading = pool.install(|| reader.read(image));
         self.add(reader.spec(), &reading, truth);
         reading
     }

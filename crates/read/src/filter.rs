@@ -397,8 +397,10 @@ pub fn crop(gray: &GrayF32, min: [f64; 2], max: [f64; 2]) -> Option<(GrayF32, [f
 /// separable; the window is cut at the borders): dark details narrower than the square are
 /// filled with their surroundings, broader dark areas (shadows) stay.
 pub fn grey_closing(image: &GrayF32, half_px: usize) -> GrayF32 {
-    let max = |a: f32, b: f32| a.max(b);
-    let min = |a: f32, b: f32| a.min(b);
+    // Plain comparisons rather than `f32::max`'s NaN handling (grey levels are never
+    // NaN): one instruction per pick in the serial row passes instead of several.
+    let max = |a: f32, b: f32| if a >= b { a } else { b };
+    let min = |a: f32, b: f32| if a <= b { a } else { b };
     let dilated = window_extreme(
         &window_extreme(image, half_px, true, max, f32::NEG_INFINITY),
         half_px,

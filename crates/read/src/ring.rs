@@ -109,6 +109,9 @@ pub fn thin_print_darkness(gray: &GrayF32, half_px: usize) -> GrayF32 {
 struct Weighted {
     width: usize,
     height: usize,
+    /// This grid's pixels per pixel of the coordinates, along x and y (1, or about 1/2
+    /// for a blurred copy kept at half resolution).
+    scale: [f64; 2],
     values: WeightedValues,
 }
 
@@ -145,6 +148,7 @@ impl Weighted {
         Weighted {
             width: dark.width() as usize,
             height: dark.height() as usize,
+            scale: [1.0, 1.0],
             values,
         }
     }
@@ -152,7 +156,7 @@ impl Weighted {
     /// The bilinear tap at continuous coordinates; `None` outside.
     #[inline(always)]
     fn tap(&self, x: f64, y: f64) -> Option<Tap> {
-        let (fx, fy) = (x - 0.5, y - 0.5);
+        let (fx, fy) = (x * self.scale[0] - 0.5, y * self.scale[1] - 0.5);
         if fx < 0.0 || fy < 0.0 || fx > (self.width - 1) as f64 || fy > (self.height - 1) as f64 {
             return None;
         }
@@ -301,19 +305,36 @@ pub fn print_ring_centre(
     // then spread over a grid step, so the best cell is near the true centre rather than
     // wherever the grid happens to hit a ring (and sparse angles do not alias with ticks).
     let sigma = (step / 2.0).clamp(1.0, 6.0) as f32;
+    // Blurred over three pixels or more, the copy loses nothing at half resolution, where
+    // the blur takes an eighth of the work and the samples a quarter of the memory.
+    fn half(g: &GrayF32, shrink: bool) -> std::borrow::Cow<'_, GrayF32> {
+        if shrink {
+            std::borrow::Cow::Owned(crate::filter::resize(g, 0.5))
+        } else {
+            std::borrow::Cow::Borrowed(g)
+        }
+    }
+    let shrink = sigma >= 3.0;
+    let small = half(dark, shrink);
+    let scale = [
+        small.width() as f64 / dark.width() as f64,
+        small.height() as f64 / dark.height() as f64,
+    ];
+    let small_sigma = sigma * scale[0] as f32;
     let blurred = match weight {
         Some(weights) => {
-            let premultiplied = dark
+            let weights = half(weights, shrink);
+            let premultiplied = small
                 .as_raw()
                 .iter()
                 .zip(weights.as_raw())
                 .map(|(&d, &w)| d * w)
                 .collect();
-            let premultiplied = GrayF32::from_raw(dark.width(), dark.height(), premultiplied)
+            let premultiplied = GrayF32::from_raw(small.width(), small.height(), premultiplied)
                 .expect("one sample per pixel");
             let (p, w) = (
-                gaussian_blur(&premultiplied, sigma),
-                gaussian_blur(weights, sigma),
+                gaussian_blur(&premultiplied, small_sigma),
+                gaussian_blur(&weights, small_sigma),
             );
             WeightedValues::Pairs(
                 p.as_raw()
@@ -327,22 +348,34 @@ pub fn print_ring_centre(
         // pixel of it takes the same products in the same order as every pixel of a whole
         // image, edges replicated).
         None => {
-            let one = gaussian_blur(&GrayF32::from_pixel(1, 1, image::Luma([1.0])), sigma);
+            let one = gaussian_blur(&GrayF32::from_pixel(1, 1, image::Luma([1.0])), small_sigma);
             WeightedValues::Uniform {
-                dark: gaussian_blur(dark, sigma).into_raw(),
+                dark: gaussian_blur(&small, small_sigma).into_raw(),
                 weight: one.get_pixel(0, 0)[0],
             }
         }
     };
     let blurred = Weighted {
-        width: image.width,
-        height: image.height,
+        width: small.width() as usize,
+        height: small.height() as usize,
+        scale,
         values: blurred,
     };
     // Every other direction, as a plain list once (a stepping iterator in the inner loop
     // costs more than the samples' arithmetic).
     let every_other = Directions(directions.0.iter().step_by(2).copied().collect());
-    let coarse = |c: [f64; 2]| sharpness(&blurred, &every_other, c, search, 2);
+    // Every other radius, or every fourth where the blur spans that spacing anyway (a
+    // large dial's wide search: half the coarse grid's samples for the same profile).
+    let spacing = |thin: usize| {
+        let n = (search.radii.max(2) / thin).max(2);
+        (search.max_radius_px - search.min_radius_px) / (n - 1) as f64
+    };
+    let thin = if spacing(4) <= 1.5 * sigma as f64 {
+        4
+    } else {
+        2
+    };
+    let coarse = |c: [f64; 2]| sharpness(&blurred, &every_other, c, search, thin);
     let mut start = (coarse(guess), guess);
     for j in 0..grid {
         for i in 0..grid {

@@ -46,8 +46,10 @@ pub fn sample_bilinear(image: &GrayF32, x: f64, y: f64) -> Option<f32> {
     if fx < 0.0 || fy < 0.0 || fx > (w - 1) as f64 || fy > (h - 1) as f64 {
         return None;
     }
-    let x0 = (fx as usize).min((w as usize).saturating_sub(2));
-    let y0 = (fy as usize).min((h as usize).saturating_sub(2));
+    // Through `i32`: non-negative here, and a float's conversion to `usize` costs several
+    // times the instructions on baseline x86-64 (no unsigned conversion there).
+    let x0 = (fx as i32 as usize).min((w as usize).saturating_sub(2));
+    let y0 = (fy as i32 as usize).min((h as usize).saturating_sub(2));
     let tx = (fx - x0 as f64) as f32;
     let ty = (fy - y0 as f64) as f32;
     // Straight from the raw buffer (an image one pixel wide or high repeats its edge).

@@ -219,8 +219,9 @@ pub fn bilinear_rgb(image: &RgbImage, p: [f64; 2]) -> Option<[f32; 3]> {
     if !(fx >= 0.0 && fy >= 0.0 && fx <= (w - 1) as f64 && fy <= (h - 1) as f64) {
         return None;
     }
-    let x0 = (fx as usize).min((w as usize).saturating_sub(2));
-    let y0 = (fy as usize).min((h as usize).saturating_sub(2));
+    // Through `i32`, as in `crate::gray::sample_bilinear`.
+    let x0 = (fx as i32 as usize).min((w as usize).saturating_sub(2));
+    let y0 = (fy as i32 as usize).min((h as usize).saturating_sub(2));
     let tx = (fx - x0 as f64) as f32;
     let ty = (fy - y0 as f64) as f32;
     // Straight from the raw buffer: the two pixels of each row in one slice (an image one

@@ -160,8 +160,9 @@ impl Weighted {
         if fx < 0.0 || fy < 0.0 || fx > (self.width - 1) as f64 || fy > (self.height - 1) as f64 {
             return None;
         }
-        let x0 = (fx as usize).min(self.width - 2);
-        let y0 = (fy as usize).min(self.height - 2);
+        // Through `i32`, as in `crate::gray::sample_bilinear`.
+        let x0 = (fx as i32 as usize).min(self.width - 2);
+        let y0 = (fy as i32 as usize).min(self.height - 2);
         let (tx, ty) = ((fx - x0 as f64) as f32, (fy - y0 as f64) as f32);
         Some(Tap {
             i: y0 * self.width + x0,

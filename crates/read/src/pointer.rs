@@ -204,16 +204,19 @@ fn sliding_extremes(
         padded.resize(span.div_ceil(len) * len, identity);
         padded
     };
+    // Plain comparisons rather than `f32::max`'s NaN handling: samples are never NaN.
     if max {
         block_extremes(
             row(f32::NEG_INFINITY),
             count,
             len,
             f32::NEG_INFINITY,
-            f32::max,
+            |a, b| if a >= b { a } else { b },
         )
     } else {
-        block_extremes(row(f32::INFINITY), count, len, f32::INFINITY, f32::min)
+        block_extremes(row(f32::INFINITY), count, len, f32::INFINITY, |a, b| {
+            if a <= b { a } else { b }
+        })
     }
 }
 

@@ -300,9 +300,10 @@ pub fn column_scores(likeness: &[f32], rows: usize, columns: usize, quantile: f6
             for (r, v) in col.iter_mut().enumerate() {
                 *v = likeness[r * columns + c];
             }
-            col.sort_by(|a, b| a.total_cmp(b));
             let k = ((rows as f64 - 1.0) * quantile).round() as usize;
-            col[k.min(rows - 1)] as f64
+            // The k-th smallest alone: a selection, not a whole sort.
+            let (_, v, _) = col.select_nth_unstable_by(k.min(rows - 1), f32::total_cmp);
+            *v as f64
         })
         .collect()
 }

@@ -245,6 +245,7 @@ pub struct BenchReadArgs {
     /// Read the unseen-design views a run with `--save-unseen DIR` wrote, each with its
     /// saved spec and scored against its saved truth, instead of rendering them again
     /// (seconds instead of minutes: to compare a change to the reader on the same views).
+    /// The other simulated cells then run only when named with `--gauge`.
     #[arg(long, value_name = "DIR", conflicts_with = "save_unseen")]
     pub views: Option<PathBuf>,
     /// Hide progress bars.

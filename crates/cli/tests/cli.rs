@@ -603,3 +603,54 @@ fn train_detector_refuses_a_bad_hard_negative_gain_before_any_work() {
         assert!(!out.exists(), "nothing is written for gain {gain}");
     }
 }
+
+#[test]
+fn saved_unseen_design_views_read_back_as_they_were_scored() {
+    let dir = scratch("bench-views");
+    let views = dir.join("views");
+    let bench = |extra: &[&str]| {
+        let mut args = vec![
+            "bench",
+            "read",
+            "--sim-only",
+            "--gauge",
+            "unseen-designs",
+            "--count",
+            "1",
+            "--json",
+            "--quiet",
+        ];
+        args.extend_from_slice(extra);
+        let o = gaugebot(&args);
+        assert!(o.status.success(), "stderr: {}", stderr(&o));
+        serde_json::from_str::<serde_json::Value>(&stdout(&o)).expect("a JSON report")
+    };
+    let rendered = bench(&["--save-unseen", s(&views)]);
+    let saved = std::fs::read_dir(&views).unwrap().count();
+    assert_eq!(saved % 3, 0, "each view with its spec and truth");
+    assert!(saved >= 3, "at least one view saved");
+    let reread = bench(&["--views", s(&views)]);
+    let cells = |r: &serde_json::Value| -> Vec<(String, u64, String)> {
+        r["sim"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| {
+                (
+                    c["condition"].as_str().unwrap().to_string(),
+                    c["images"].as_u64().unwrap(),
+                    // The error to the digits printed: the same views read the same.
+                    format!("{:.6}", c["mean_err_div"].as_f64().unwrap_or(f64::NAN)),
+                )
+            })
+            .collect()
+    };
+    assert_eq!(cells(&rendered), cells(&reread));
+    assert_eq!(cells(&reread).len(), saved / 3, "one cell per family, one view each");
+    // A folder without saved views is an error, not an empty table.
+    let empty = dir.join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let o = gaugebot(&["bench", "read", "--views", s(&empty), "--quiet"]);
+    assert_clean_failure(&o);
+    assert!(stderr(&o).contains("no saved views"), "stderr: {}", stderr(&o));
+}

@@ -106,6 +106,14 @@ pub const PAPER_TYPES: [&str; 3] = ["paper-type1", "paper-type2", "paper-type3"]
 
 /// Runs the benchmark on one core and prints the table (or JSON).
 pub fn read(args: &BenchReadArgs) -> anyhow::Result<()> {
+    if let Some(dir) = &args.views {
+        // Before any rendering: a wrong folder fails at once.
+        anyhow::ensure!(
+            saved_view_count(dir) > 0,
+            "no saved views (FAMILY-NNN.png with .toml and .json) in {}",
+            dir.display()
+        );
+    }
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
         .build()
@@ -126,7 +134,15 @@ pub fn read(args: &BenchReadArgs) -> anyhow::Result<()> {
         timings_unseen: Vec::new(),
     };
     if !args.real_only {
-        let wanted = |name: &str| args.gauges.is_empty() || args.gauges.iter().any(|g| g == name);
+        // Saved views stand for the unseen designs; the other cells then run only when
+        // named.
+        let wanted = |name: &str| {
+            if args.gauges.is_empty() {
+                args.views.is_none()
+            } else {
+                args.gauges.iter().any(|g| g == name)
+            }
+        };
         // Seeds follow each type's place among all three, so a cell's views are the same
         // whether or not `--gauge` picks it out.
         let types: Vec<(usize, &str)> = PAPER_TYPES
@@ -148,17 +164,7 @@ pub fn read(args: &BenchReadArgs) -> anyhow::Result<()> {
         };
         // Each view counts twice on the bar: once rendered, once read; the water-meter
         // sub-dial's views and the unseen designs come last.
-        let saved = match &args.views {
-            Some(dir) => std::fs::read_dir(dir)
-                .map(|entries| {
-                    entries
-                        .filter_map(|e| e.ok())
-                        .filter(|e| e.path().extension().is_some_and(|x| x == "png"))
-                        .count()
-                })
-                .unwrap_or(0),
-            None => 0,
-        };
+        let saved = args.views.as_deref().map_or(0, saved_view_count);
         let total = 2 * (types.len() * cells.len() + 1 + families) * args.count + saved;
         let bar = progress(total as u64, args.quiet);
         for &(t_idx, name) in &types {
@@ -340,6 +346,16 @@ fn unseen_design_cell(
         bar.inc(1);
     }
     Ok(cell.summary(UNSEEN_DESIGNS, family.name(), views.len()))
+}
+
+/// How many images `dir` holds (0 when it cannot be listed).
+fn saved_view_count(dir: &Path) -> usize {
+    std::fs::read_dir(dir).map_or(0, |entries| {
+        entries
+            .filter_map(|e| e.ok())
+            .filter(|e| e.path().extension().is_some_and(|x| x == "png"))
+            .count()
+    })
 }
 
 /// The unseen-design cells of the views [`save_unseen_view`] wrote into `dir`: each

@@ -646,11 +646,19 @@ fn saved_unseen_design_views_read_back_as_they_were_scored() {
             .collect()
     };
     assert_eq!(cells(&rendered), cells(&reread));
-    assert_eq!(cells(&reread).len(), saved / 3, "one cell per family, one view each");
+    assert_eq!(
+        cells(&reread).len(),
+        saved / 3,
+        "one cell per family, one view each"
+    );
     // A folder without saved views is an error, not an empty table.
     let empty = dir.join("empty");
     std::fs::create_dir_all(&empty).unwrap();
     let o = gaugebot(&["bench", "read", "--views", s(&empty), "--quiet"]);
     assert_clean_failure(&o);
-    assert!(stderr(&o).contains("no saved views"), "stderr: {}", stderr(&o));
+    assert!(
+        stderr(&o).contains("no saved views"),
+        "stderr: {}",
+        stderr(&o)
+    );
 }

@@ -361,6 +361,10 @@ pub struct AxisFit {
     pub angle_sigma_deg: f64,
     /// Distance of the fitted axis from the pivot, millimetres.
     pub pivot_offset_mm: f64,
+    /// The same, signed: positive where the axis passes clockwise of the pivot (seen
+    /// along it outward), so that it crosses a circle of radius `r` about the pivot at
+    /// `angle_deg + asin(line_offset_mm / r)`.
+    pub line_offset_mm: f64,
     /// Effective number of samples in the fit.
     pub samples: f64,
 }
@@ -519,13 +523,15 @@ pub fn fit_axis(
     let spread = (spread2 / sw).sqrt().max(1e-9);
     // Angle standard error of a line fit: sigma_perp / (spread * sqrt(n)).
     let angle_sigma = (sigma_perp / (spread * n_eff.max(1.0).sqrt())).to_degrees();
-    let pivot_offset = (mx * (-dy) + my * dx).abs();
+    let line_offset = mx * (-dy) + my * dx;
+    let pivot_offset = line_offset.abs();
     // Project convention: angle clockwise from up; up is -y.
     let angle = dx.atan2(-dy).to_degrees();
     Some(AxisFit {
         angle_deg: angle,
         angle_sigma_deg: angle_sigma,
         pivot_offset_mm: pivot_offset,
+        line_offset_mm: line_offset,
         samples: n_eff,
     })
 }
@@ -881,6 +887,30 @@ mod tests {
             let fit = fit_axis(&polar, &like, &depth, angle, 1.0, 0.3).unwrap();
             let err = wrap_deg(fit.angle_deg - angle).abs();
             assert!(err < 0.1, "{angle}: axis off by {err:.3} deg");
+        }
+    }
+
+    #[test]
+    fn the_axis_tells_which_side_of_the_pivot_it_passes() {
+        // A needle whose line passes 0.8 mm clockwise of the pivot, then anticlockwise.
+        for offset in [0.8, -0.8] {
+            let radii = (0..30).map(|i| 12.0 + i as f64 * 0.5).collect();
+            let polar = face_about(30.0, radii, |_, along, across| {
+                if along > 0.0 && (across - offset).abs() < 0.3 {
+                    0.1
+                } else {
+                    0.9
+                }
+            });
+            let like = likeness(&polar, PointerContrast::Dark, 6.0);
+            let depth = depths(&polar, PointerContrast::Dark, 6.0);
+            let fit = fit_axis(&polar, &like, &depth, 30.0, 1.5, 0.3).unwrap();
+            assert!(
+                (fit.line_offset_mm - offset).abs() < 0.1,
+                "{offset}: {fit:?}"
+            );
+            assert!((fit.pivot_offset_mm - offset.abs()).abs() < 0.1, "{fit:?}");
+            assert!(wrap_deg(fit.angle_deg - 30.0).abs() < 0.2, "{fit:?}");
         }
     }
 

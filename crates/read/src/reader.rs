@@ -21,7 +21,7 @@ use crate::pointer::{
 };
 use crate::polar::{FaceToImage, PolarRays, PolarSource, sample_polar};
 use crate::reading::{Evidence, Reading, Status, Timings};
-use crate::scale::{correct_with_ticks, detect_ticks, match_ticks};
+use crate::scale::{TickThreshold, correct_with_ticks, detect_ticks, match_ticks};
 use crate::template::{PreparedTemplate, TemplateOptions, rectify_by_template};
 
 /// Settings of the reader; `Default` holds the values the benchmark justifies.
@@ -663,30 +663,49 @@ impl Reader {
         if ev.method != Some("template") && !wide_colour_pointer {
             roll_sigma_deg = MOUNTING_ROLL_SIGMA_DEG;
             if self.options.use_ticks
-                && let Some((roll, recentred)) =
+                && let Some((roll, recentred, ring_mm)) =
                     self.scale_roll(source, &map, angle, pointer_width_deg)
             {
                 // About the ticks' own centre the pointer is measured again: its angle
                 // about the pivot before carries that pivot's error, the turn does not.
                 let again = recentred.map(|m| (self.find_pointer_band(source, &m), m));
-                match again {
+                // A turn fitted with a stretch holds the ticks as seen about this pivot,
+                // its error included: the pointer then counts where it crosses their ring,
+                // which that error moves alike (its direction it does not).
+                let (pointer, pointer_sigma) = match &again {
+                    Some((Ok(f), _)) if f.score >= self.options.min_pointer_score => {
+                        (f, f.sigma_deg)
+                    }
+                    _ => (&found, pointer_sigma_deg),
+                };
+                let (seen, at) = match roll.stretch {
+                    Some(_) => {
+                        let seen = pointer.crossing_deg(ring_mm);
+                        (seen, roll.spec_angle(seen))
+                    }
+                    None => (pointer.angle_deg, roll.spec_direction(pointer.angle_deg)),
+                };
+                let take = match again {
                     Some((Ok(f), m)) if f.score >= self.options.min_pointer_score => {
                         angle = f.angle_deg;
-                        pointer_sigma_deg = f.sigma_deg;
+                        pointer_sigma_deg = pointer_sigma;
                         center_px = m.image_from_face_mm.apply([0.0, 0.0]);
                         ev.image_from_face_mm = Some(m.image_from_face_mm.to_rows());
                         ev.method = Some("rim-geometry (pivot at the ticks' centre)");
-                        scale_angle = angle - roll.roll_deg;
-                        roll_sigma_deg = roll.sigma_deg;
-                        ev.scale_roll_deg = Some(roll.roll_deg);
+                        true
                     }
                     // The pointer not found again about that centre: no turn to trust.
-                    Some(_) => {}
-                    None => {
-                        scale_angle = angle - roll.roll_deg;
-                        roll_sigma_deg = roll.sigma_deg;
-                        ev.scale_roll_deg = Some(roll.roll_deg);
-                    }
+                    Some(_) => false,
+                    None => true,
+                };
+                if take {
+                    scale_angle = at;
+                    roll_sigma_deg = if roll.stretch.is_some() {
+                        roll.sigma_at(at)
+                    } else {
+                        roll.direction_sigma_at(at)
+                    };
+                    ev.scale_roll_deg = Some(seen - at);
                 }
             }
             watch.lap(&mut t, "scale");
@@ -857,7 +876,7 @@ impl Reader {
         })
     }
 
-    /// The turn of the printed scale ([`Self::scale_roll_about`]) about the pivot of `map`,
+    /// The turn of the printed scale ([`crate::scale::scale_roll`]) about the pivot of `map`,
     /// or about the centre its ticks point to: a pivot a few pixels off leaves the tick
     /// ring off-centre in the band, which then misses the ticks over part of the turn and
     /// spreads the rest (one side's divisions wider than the other's). Where the ticks seen
@@ -871,22 +890,62 @@ impl Reader {
         map: &FaceToImage,
         pointer_deg: f64,
         pointer_width_deg: f64,
-    ) -> Option<(crate::scale::ScaleRoll, Option<FaceToImage>)> {
+    ) -> Option<(crate::scale::ScaleRoll, Option<FaceToImage>, f64)> {
+        // Faint ticks first: thin minor ticks then count. Where they hold no turn (more
+        // marks that are not ticks, a rival turn as good), the clear ones alone may (on the
+        // 700 unseen-design views of `bench read`, either order beats either alone). Both
+        // are read off one sampling of the band.
+        let thresholds = [TickThreshold::Faint, TickThreshold::Fixed];
+        let reader = self.tick_band_reader(source, map);
+        let [faint_k, fixed_k] = reader.scales(&thresholds);
+        let roll_from = |threshold, band| {
+            self.scale_roll_from(source, map, pointer_deg, pointer_width_deg, threshold, band)
+        };
+        let faint = reader.sample_band(faint_k);
+        roll_from(
+            TickThreshold::Faint,
+            faint.ticks(TickThreshold::Faint, pointer_deg, pointer_width_deg),
+        )
+        .or_else(|| {
+            // The same samples where the clear ticks chose the same scale.
+            let fixed = if fixed_k == faint_k {
+                faint
+            } else {
+                reader.sample_band(fixed_k)
+            };
+            roll_from(
+                TickThreshold::Fixed,
+                fixed.ticks(TickThreshold::Fixed, pointer_deg, pointer_width_deg),
+            )
+        })
+    }
+
+    /// [`Self::scale_roll`] from the ticks of `band`, seen about the pivot of `map` with
+    /// `threshold`.
+    fn scale_roll_from(
+        &self,
+        source: PolarSource,
+        map: &FaceToImage,
+        pointer_deg: f64,
+        pointer_width_deg: f64,
+        threshold: TickThreshold,
+        band: TickBand,
+    ) -> Option<(crate::scale::ScaleRoll, Option<FaceToImage>, f64)> {
         let spec = &self.spec;
-        let (first, k) = self.scale_roll_about(
-            source,
-            map,
-            pointer_deg,
-            pointer_width_deg,
-            RECENTRE_TICK_SHARE,
-        )?;
+        // The minor ticks' middle radius in the map's millimetres at the band's scale `k`.
+        let band_mm = |k: f64| {
+            k * (spec.face.scale_radius * spec.dial_diameter_mm / 2.0
+                - 0.5 * spec.face.minor_tick_mm)
+        };
+        let k = band.k;
+        let first = band.roll(spec, RECENTRE_TICK_SHARE)?;
         let minor_ticks = spec
             .minor_tick_values()
             .into_iter()
             .filter(|&v| spec.angle_from_value(v).is_some())
             .count() as f64;
         if first.matched_constant as f64 >= MIN_ROLL_TICK_SHARE * minor_ticks {
-            return Some((first, None));
+            return Some((first, None, band_mm(k)));
         }
         let ring_mm = k * spec.face.scale_radius * spec.dial_diameter_mm / 2.0;
         let mut map = *map;
@@ -894,18 +953,13 @@ impl Reader {
         let mut found = None;
         for _ in 0..RECENTRE_ROUNDS {
             map = map.with_pivot_at(map.image_from_face_mm.apply(centre)?);
-            let Some((roll, _)) = self.scale_roll_about(
-                source,
-                &map,
-                pointer_deg,
-                pointer_width_deg,
-                MIN_RECENTRED_TICK_SHARE,
-            ) else {
+            let band = self.tick_band(source, &map, pointer_deg, pointer_width_deg, threshold);
+            let Some(roll) = band.roll(spec, MIN_RECENTRED_TICK_SHARE) else {
                 break;
             };
             let next = roll.ticks_centre_mm(ring_mm);
             let moved_deg = roll.pivot_terms_deg.map_or(0.0, |t| t[0].hypot(t[1]));
-            found = Some((roll, Some(map)));
+            found = Some((roll, Some(map), band_mm(band.k)));
             match next {
                 Some(c) if moved_deg > RECENTRED_TERMS_DEG => centre = c,
                 _ => break,
@@ -914,86 +968,52 @@ impl Reader {
         found
     }
 
-    /// The turn of the printed scale about the pivot of `map` against the spec's
-    /// ([`crate::scale::scale_roll`], at least `min_share` of the minor ticks matched): the
-    /// tick band unwrapped over the whole turn, and again beyond the minor ticks' length
-    /// where only major ticks reach; marks under the pointer at `pointer_deg` (and its
-    /// tail) are left out. With the band's scale `k` the ticks were read at (the ring's
-    /// radius over the spec's, in the map's millimetres).
-    fn scale_roll_about(
-        &self,
-        source: PolarSource,
-        map: &FaceToImage,
-        pointer_deg: f64,
-        pointer_width_deg: f64,
-        min_share: f64,
-    ) -> Option<(crate::scale::ScaleRoll, f64)> {
+    /// How the printed scale's tick band is read about the pivot of `map` ([`TickBandReader`]).
+    fn tick_band_reader<'a>(
+        &'a self,
+        source: PolarSource<'a>,
+        map: &'a FaceToImage,
+    ) -> TickBandReader<'a> {
         let spec = &self.spec;
         let f = &spec.face;
         let r_outer = f.scale_radius * spec.dial_diameter_mm / 2.0;
-        let step = self.options.tick_step_deg;
         let div_deg =
             spec.sweep_deg() / ((spec.scale.max - spec.scale.min) / spec.scale.minor_division);
         let tick_width_deg = (f.minor_tick_width_mm / r_outer).to_degrees();
-        let bg = (tick_width_deg * 3.0).max(div_deg * 0.4).min(div_deg * 0.8);
         // A tick is as wide as the spec draws it plus the blur of a lens and a sensor; a
         // wider run is an arc, a band or a numeral (and never more than half a division).
         let px_per_mm = map.px_per_mm();
         let widest_px = f.major_tick_width_mm.max(f.minor_tick_width_mm) * px_per_mm;
         let widest_deg = ((widest_px + TICK_BLUR_PX) / (r_outer * px_per_mm).max(1.0)).to_degrees();
-        let max_width = |step: f64| (SHARP_TICK_COLUMNS * step).max(widest_deg.min(div_deg * 0.5));
-        // `k`: the face's true scale over the map's, for a rim that is not the face's own
-        // (a bezel's outer edge makes the map's millimetres too large by a fifth).
-        let rays = |step: f64| PolarRays::new(map, -180.0, step, (360.0 / step).round() as usize);
-        let polar_band = |rays: &PolarRays, k: f64, from_mm: f64, to_mm: f64| {
-            let rows = 8;
-            let radii: Vec<f64> = (0..rows)
-                .map(|i| {
-                    k * (r_outer - (from_mm + (to_mm - from_mm) * i as f64 / (rows - 1) as f64))
-                })
-                .collect();
-            if self.tick_contrast.needs_colour() {
-                rays.sample(source.rgb, &radii)
-            } else {
-                rays.sample_luma(source.gray, &radii)
-            }
-        };
-        let fine = rays(step);
-        let band = |k: f64, from_mm: f64, to_mm: f64| -> Vec<f64> {
-            let polar = polar_band(&fine, k, from_mm, to_mm);
-            let hidden = pointer_width_deg.max(tick_width_deg) * 1.5;
-            detect_ticks(&polar, self.tick_contrast, bg, max_width(step))
-                .into_iter()
-                .filter(|&a| {
-                    wrap_deg(a - pointer_deg).abs() > hidden
-                        && (spec.pointer.tail_mm <= 0.0
-                            || wrap_deg(a - pointer_deg - 180.0).abs() > hidden)
-                })
-                .collect()
-        };
-        let minor_len = f.minor_tick_mm;
-        // The tick band where most ticks show, sought coarsely in angle, then read finely.
-        let coarse = (step * 2.5).max(0.25);
-        let coarse_rays = rays(coarse);
-        let k = (0..TICK_BAND_SCALES)
-            .map(|i| {
-                let k = TICK_BAND_SCALE_MIN + TICK_BAND_SCALE_STEP * i as f64;
-                let polar = polar_band(&coarse_rays, k, minor_len * 0.15, minor_len * 0.85);
-                (
-                    k,
-                    crate::scale::count_ticks(&polar, self.tick_contrast, bg, max_width(coarse)),
-                )
-            })
-            .max_by_key(|c| c.1)
-            .map_or(1.0, |c| c.0);
-        let minor = band(k, minor_len * 0.15, minor_len * 0.85);
-        let major = if f.major_tick_mm > minor_len * MAJOR_TICK_LONGER {
-            band(k, minor_len * 1.15, f.major_tick_mm * 0.85)
-        } else {
-            Vec::new()
-        };
-        crate::scale::scale_roll(spec, &minor, &major, MAX_SCALE_ROLL_DEG, min_share)
-            .map(|roll| (roll, k))
+        TickBandReader {
+            spec,
+            source,
+            map,
+            contrast: self.tick_contrast,
+            step_deg: self.options.tick_step_deg,
+            r_outer,
+            div_deg,
+            tick_width_deg,
+            background_deg: (tick_width_deg * 3.0).max(div_deg * 0.4).min(div_deg * 0.8),
+            widest_deg: widest_deg.min(div_deg * 0.5),
+        }
+    }
+
+    /// The ticks seen about the pivot of `map` with `threshold` at the band's scale that
+    /// suits it best ([`TickBandReader`]).
+    fn tick_band(
+        &self,
+        source: PolarSource,
+        map: &FaceToImage,
+        pointer_deg: f64,
+        pointer_width_deg: f64,
+        threshold: TickThreshold,
+    ) -> TickBand {
+        let reader = self.tick_band_reader(source, map);
+        let [k] = reader.scales(&[threshold]);
+        reader
+            .sample_band(k)
+            .ticks(threshold, pointer_deg, pointer_width_deg)
     }
 
     /// The pointer's share of the dial's area (hub and blade, the blade as a wedge) and
@@ -1084,6 +1104,8 @@ impl Reader {
             second_score: 0.0,
             second_angle_deg: None,
             width_deg: (p.width_mm / (p.length_mm * 0.6)).to_degrees(),
+            // The tip's direction from the pivot: a line through it.
+            line_offset_mm: 0.0,
             doubt,
         })
     }
@@ -1312,6 +1334,7 @@ impl Reader {
             second_score: second.map(|c| c.1).unwrap_or(0.0),
             second_angle_deg: second.map(|c| polar.angle_deg(c.0)),
             width_deg: pointer_width_deg,
+            line_offset_mm: axis.line_offset_mm,
             doubt: None,
         })
     }
@@ -1581,6 +1604,10 @@ const TICK_BAND_SCALE_MIN: f64 = 0.72;
 const TICK_BAND_SCALE_STEP: f64 = 0.03;
 const TICK_BAND_SCALES: usize = 14;
 
+/// A mark within this many divisions of a spec tick counts toward its band
+/// ([`crate::scale::tick_agreement`]).
+const BAND_AGREEMENT_DIVISIONS: f64 = 0.3;
+
 /// Major ticks are told from minor ones by length only when longer by this factor.
 const MAJOR_TICK_LONGER: f64 = 1.3;
 
@@ -1590,6 +1617,168 @@ const CLEAR_RIM_SUPPORT: f64 = 0.9;
 
 /// Circles tried as the dial's rim for a narrow pointer read without a template.
 const DIAL_HYPOTHESES: usize = 4;
+
+/// Ticks seen in the printed scale's band ([`TickBandReader::ticks`]), angles about the pivot
+/// of the map they were read with, the pointer's own marks left out.
+struct TickBand {
+    /// The ring's radius over the spec's, in the map's millimetres.
+    k: f64,
+    minor: Vec<f64>,
+    /// Marks reaching beyond the minor ticks, where only major ticks reach.
+    major: Vec<f64>,
+}
+
+/// The printed scale's tick band about the pivot of `map` ([`Reader::tick_band_reader`]):
+/// unwrapped over the whole turn at a scale `k` of the spec's radius (the face's true size
+/// over the map's, for a rim that is not the face's own: a bezel's outer edge makes the
+/// map's millimetres too large by a fifth), and again beyond the minor ticks' length where
+/// only major ticks reach.
+struct TickBandReader<'a> {
+    spec: &'a GaugeSpec,
+    source: PolarSource<'a>,
+    map: &'a FaceToImage,
+    contrast: PointerContrast,
+    step_deg: f64,
+    r_outer: f64,
+    div_deg: f64,
+    tick_width_deg: f64,
+    background_deg: f64,
+    /// The widest a tick may be seen beside the columns of a sharp view, degrees.
+    widest_deg: f64,
+}
+
+impl TickBandReader<'_> {
+    fn rays(&self, step: f64) -> PolarRays {
+        PolarRays::new(self.map, -180.0, step, (360.0 / step).round() as usize)
+    }
+
+    fn max_width(&self, step: f64) -> f64 {
+        (SHARP_TICK_COLUMNS * step).max(self.widest_deg)
+    }
+
+    /// The band from `from_mm` to `to_mm` inside the scale's outer radius, at scale `k`.
+    fn sample(
+        &self,
+        rays: &PolarRays,
+        k: f64,
+        from_mm: f64,
+        to_mm: f64,
+    ) -> crate::polar::PolarImage {
+        let rows = 8;
+        let radii: Vec<f64> = (0..rows)
+            .map(|i| {
+                k * (self.r_outer - (from_mm + (to_mm - from_mm) * i as f64 / (rows - 1) as f64))
+            })
+            .collect();
+        if self.contrast.needs_colour() {
+            rays.sample(self.source.rgb, &radii)
+        } else {
+            rays.sample_luma(self.source.gray, &radii)
+        }
+    }
+
+    /// For each of `thresholds`, the band's scale where the ticks show best, sought
+    /// coarsely in angle: the most clear ticks; with faint ones, the band that holds the
+    /// spec's ticks best at some turn (a count alone then favours the face's grain). One
+    /// sampling serves them all.
+    fn scales<const N: usize>(&self, thresholds: &[TickThreshold; N]) -> [f64; N] {
+        let minor_len = self.spec.face.minor_tick_mm;
+        let coarse = (self.step_deg * 2.5).max(0.25);
+        let rays = self.rays(coarse);
+        let mut best = [(1.0, f64::NEG_INFINITY); N];
+        for i in 0..TICK_BAND_SCALES {
+            let k = TICK_BAND_SCALE_MIN + TICK_BAND_SCALE_STEP * i as f64;
+            let polar = self.sample(&rays, k, minor_len * 0.15, minor_len * 0.85);
+            let like = crate::scale::TickLikeness::new(polar, self.contrast, self.background_deg);
+            for (b, &threshold) in best.iter_mut().zip(thresholds) {
+                let score = match threshold {
+                    TickThreshold::Fixed => like.count(self.max_width(coarse), threshold) as f64,
+                    TickThreshold::Faint => crate::scale::tick_agreement(
+                        self.spec,
+                        &like.run_centres(self.max_width(coarse), threshold),
+                        MAX_SCALE_ROLL_DEG,
+                        self.div_deg * BAND_AGREEMENT_DIVISIONS,
+                    ),
+                };
+                if score > b.1 {
+                    *b = (k, score);
+                }
+            }
+        }
+        best.map(|b| b.0)
+    }
+
+    /// The band sampled at scale `k`, to be read at either threshold ([`SampledBand`]).
+    fn sample_band(&self, k: f64) -> SampledBand {
+        let f = &self.spec.face;
+        let minor_len = f.minor_tick_mm;
+        let rays = self.rays(self.step_deg);
+        let like = |from_mm: f64, to_mm: f64| {
+            let polar = self.sample(&rays, k, from_mm, to_mm);
+            crate::scale::TickLikeness::new(polar, self.contrast, self.background_deg)
+        };
+        SampledBand {
+            k,
+            minor: like(minor_len * 0.15, minor_len * 0.85),
+            major: (f.major_tick_mm > minor_len * MAJOR_TICK_LONGER)
+                .then(|| like(minor_len * 1.15, f.major_tick_mm * 0.85)),
+            max_width_deg: self.max_width(self.step_deg),
+            tick_width_deg: self.tick_width_deg,
+            tail: self.spec.pointer.tail_mm > 0.0,
+        }
+    }
+}
+
+/// The tick band sampled at one scale ([`TickBandReader::sample_band`]).
+struct SampledBand {
+    k: f64,
+    minor: crate::scale::TickLikeness,
+    major: Option<crate::scale::TickLikeness>,
+    max_width_deg: f64,
+    tick_width_deg: f64,
+    tail: bool,
+}
+
+impl SampledBand {
+    /// The ticks with `threshold`, those under the pointer at `pointer_deg` (and its
+    /// tail) left out.
+    fn ticks(
+        &self,
+        threshold: TickThreshold,
+        pointer_deg: f64,
+        pointer_width_deg: f64,
+    ) -> TickBand {
+        let hidden = pointer_width_deg.max(self.tick_width_deg) * 1.5;
+        let read = |like: &crate::scale::TickLikeness| -> Vec<f64> {
+            like.detect(self.max_width_deg, threshold)
+                .into_iter()
+                .filter(|&a| {
+                    wrap_deg(a - pointer_deg).abs() > hidden
+                        && (!self.tail || wrap_deg(a - pointer_deg - 180.0).abs() > hidden)
+                })
+                .collect()
+        };
+        TickBand {
+            k: self.k,
+            minor: read(&self.minor),
+            major: self.major.as_ref().map(read).unwrap_or_default(),
+        }
+    }
+}
+
+impl TickBand {
+    /// The scale's turn these ticks hold ([`crate::scale::scale_roll`]), at least
+    /// `min_share` of the spec's minor ticks matched.
+    fn roll(&self, spec: &GaugeSpec, min_share: f64) -> Option<crate::scale::ScaleRoll> {
+        crate::scale::scale_roll(
+            spec,
+            &self.minor,
+            &self.major,
+            MAX_SCALE_ROLL_DEG,
+            min_share,
+        )
+    }
+}
 
 /// Whether two circles are one dial hypothesis: centres within a tenth of the radius and
 /// radii within a tenth of each other.
@@ -1629,8 +1818,19 @@ struct PointerFound {
     second_angle_deg: Option<f64>,
     /// Apparent angular width of the pointer, degrees.
     width_deg: f64,
+    /// How far the pointer's line passes clockwise of the pivot, millimetres
+    /// ([`crate::pointer::AxisFit::line_offset_mm`]).
+    line_offset_mm: f64,
     /// Why the direction found may be wrong though the pointer was found.
     doubt: Option<String>,
+}
+
+impl PointerFound {
+    /// Where the pointer's line crosses a circle of `radius_mm` about the pivot, degrees.
+    fn crossing_deg(&self, radius_mm: f64) -> f64 {
+        let ratio = (self.line_offset_mm / radius_mm.max(1e-9)).clamp(-1.0, 1.0);
+        self.angle_deg + ratio.asin().to_degrees()
+    }
 }
 
 /// Change of value per degree of pointer travel at `angle_deg`, in the gauge's unit.

@@ -358,17 +358,24 @@ fn unseen_designs_without_template_are_read_or_said_unread() {
 }
 
 /// Two unseen-design views of `gaugebot bench read` (thermometer 18, square meter 59) whose
-/// pivot, found from the printed ring, leaves the tick ring off-centre: the ticks matched
-/// about it hold a pivot's sinusoid but too few match for the scale's turn to count, so
-/// the pivot moves to the ticks' centre, where the turn is found and the reading is `ok`
-/// within a tenth of a division (before: the thermometer `ok` but 0.2 divisions off, the
-/// square meter `uncertain` by the mount's unknown turn and 0.6 off).
+/// pivot, found from the printed ring, leaves the tick ring off-centre. On the thermometer's
+/// 300-degree scale the ticks matched about it hold a pivot's sinusoid but too few match for
+/// the scale's turn to count, so the pivot moves to the ticks' centre, where the turn is
+/// found. The square meter's 90 degrees cannot tell that sinusoid from a turn; there the
+/// ticks are fitted with a stretch about the scale's middle and the pointer taken where it
+/// crosses their ring. Both readings are `ok` within a tenth of a division (before either:
+/// the thermometer `ok` but 0.2 divisions off, the square meter `uncertain` by the mount's
+/// unknown turn and 0.6 off).
 #[test]
-fn a_pivot_beside_the_tick_ring_moves_to_its_centre() {
+fn a_pivot_beside_the_tick_ring_is_undone_by_its_ticks() {
     use gaugebot_sim::DesignFamily;
-    for (family, i) in [
-        (DesignFamily::Thermometer, 18),
-        (DesignFamily::SquareMeter, 59),
+    for (family, i, method) in [
+        (
+            DesignFamily::Thermometer,
+            18,
+            "rim-geometry (pivot at the ticks' centre)",
+        ),
+        (DesignFamily::SquareMeter, 59, "rim-geometry"),
     ] {
         let (spec, frame) = unseen_view(family, i);
         let truth = frame.truth.gauges[0].value;
@@ -377,11 +384,8 @@ fn a_pivot_beside_the_tick_ring_moves_to_its_centre() {
             .unwrap()
             .read(&frame.image);
         let name = family.name();
-        assert_eq!(
-            r.evidence.method,
-            Some("rim-geometry (pivot at the ticks' centre)"),
-            "{name}: {r:?}"
-        );
+        assert_eq!(r.evidence.method, Some(method), "{name}: {r:?}");
+        assert!(r.evidence.scale_roll_deg.is_some(), "{name}: {r:?}");
         assert_eq!(r.status, Status::Ok, "{name}: {r:?}");
         let error = (r.value.unwrap() - truth).abs();
         assert!(error < 0.1 * division, "{name}: {error} off");

@@ -42,10 +42,10 @@ pub fn detect_ticks(
 /// How sure a sample must be of being a tick's.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum TickThreshold {
-    /// [`TICK_LIKENESS`], as the template's rectified view is read.
+    /// A likeness of 0.45, as the template's rectified view is read.
     Fixed,
-    /// Down to a share of the band's strongest marks where it is clean enough
-    /// ([`faint_tick_likeness`]): thin minor ticks, blurred to a fraction of their
+    /// Down to a quarter of the band's strongest marks where the face is clean enough
+    /// (`faint_tick_likeness`): thin minor ticks, blurred to a fraction of their
     /// contrast, in a view read without a template.
     Faint,
 }
@@ -987,26 +987,8 @@ mod tests {
     /// A tick band of `rows` radii with dark ticks `width_deg` wide at `centres`, on a
     /// light face, sampled every `step_deg` over the whole turn.
     fn band(centres: &[f64], width_deg: f64, step_deg: f64) -> PolarImage {
-        let columns = (360.0 / step_deg).round() as usize;
-        let rows = 6;
-        let mut samples = Vec::with_capacity(rows * columns);
-        for _ in 0..rows {
-            for c in 0..columns {
-                let a = -180.0 + c as f64 * step_deg;
-                let on = centres
-                    .iter()
-                    .any(|&t| wrap_deg(a - t).abs() <= width_deg / 2.0);
-                let v = if on { 0.1 } else { 0.9 };
-                samples.push(Some([v; 3]));
-            }
-        }
-        PolarImage {
-            start_deg: -180.0,
-            step_deg,
-            columns,
-            radii_mm: (0..rows).map(|r| 20.0 - r as f64 * 0.2).collect(),
-            samples: crate::polar::PolarSamples::Rgb(samples),
-        }
+        let marks: Vec<(f64, f32)> = centres.iter().map(|&c| (c, 0.1)).collect();
+        band_of(&marks, width_deg, step_deg)
     }
 
     #[test]
@@ -1161,50 +1143,23 @@ mod tests {
 
     #[test]
     fn faint_minor_ticks_count_beside_strong_major_ones() {
-        // Black major ticks every 50 deg, pale grey minor ones every 5 deg between them.
-        let marks: Vec<(f64, f32)> = (0..72)
-            .map(|i| {
-                (
-                    -177.5 + 5.0 * i as f64,
-                    if i % 10 == 0 { 0.1 } else { 0.75 },
-                )
-            })
-            .collect();
-        let polar = band_of(&marks, 0.8, 0.1);
-        let fixed = detect_ticks_by(
-            &polar,
-            PointerContrast::Dark,
-            3.0,
-            2.0,
-            TickThreshold::Fixed,
-        );
-        let faint = detect_ticks_by(
-            &polar,
-            PointerContrast::Dark,
-            3.0,
-            2.0,
-            TickThreshold::Faint,
-        );
-        assert_eq!(fixed.len(), 8, "{fixed:?}");
-        assert_eq!(faint.len(), 72, "{faint:?}");
+        // Black major ticks every 50 deg, grey minor ones of `minor` every 5 deg between.
+        let ticks_found = |minor: f32, threshold| {
+            let marks: Vec<(f64, f32)> = (0..72)
+                .map(|i| {
+                    (
+                        -177.5 + 5.0 * i as f64,
+                        if i % 10 == 0 { 0.1 } else { minor },
+                    )
+                })
+                .collect();
+            let polar = band_of(&marks, 0.8, 0.1);
+            detect_ticks_by(&polar, PointerContrast::Dark, 3.0, 2.0, threshold).len()
+        };
+        assert_eq!(ticks_found(0.75, TickThreshold::Fixed), 8);
+        assert_eq!(ticks_found(0.75, TickThreshold::Faint), 72);
         // Marks a twentieth as deep as the major ticks are the face's grain, not ticks.
-        let grain: Vec<(f64, f32)> = (0..72)
-            .map(|i| {
-                (
-                    -177.5 + 5.0 * i as f64,
-                    if i % 10 == 0 { 0.1 } else { 0.86 },
-                )
-            })
-            .collect();
-        let polar = band_of(&grain, 0.8, 0.1);
-        let faint = detect_ticks_by(
-            &polar,
-            PointerContrast::Dark,
-            3.0,
-            2.0,
-            TickThreshold::Faint,
-        );
-        assert_eq!(faint.len(), 8, "{faint:?}");
+        assert_eq!(ticks_found(0.86, TickThreshold::Faint), 8);
     }
 
     #[test]

@@ -204,7 +204,25 @@ impl Reader {
                 None if image.width().max(image.height()) < MIN_VIEW_SIDE_PX as u32 => {
                     self.read_resized(image, MIN_VIEW_SIDE_PX)
                 }
-                None => self.read_view(image, gray),
+                None => {
+                    let mut reading = self.read_view(image, gray);
+                    // A dial assumed centred fits a tight square crop of it (the real
+                    // crops); in a view of another shape it is a guess.
+                    let (w, h) = image.dimensions();
+                    let square = w.max(h) as f64 <= TIGHT_CROP_ASPECT * w.min(h) as f64;
+                    if reading.evidence.method == Some("centred-crop")
+                        && reading.status == Status::Ok
+                        && !square
+                    {
+                        reading.status = Status::Uncertain;
+                        reading.reason = Some(
+                            "no dial found: the dial was assumed centred in a view that is \
+                             not a crop of it"
+                                .to_string(),
+                        );
+                    }
+                    reading
+                }
             };
             reading
                 .timings_ms
@@ -1614,6 +1632,9 @@ const MAJOR_TICK_LONGER: f64 = 1.3;
 /// Support of a rim circle whole and clear enough to be kept against a printed ring's
 /// centre far from it.
 const CLEAR_RIM_SUPPORT: f64 = 0.9;
+
+/// A view whose sides differ by more than this factor is not a tight crop of one dial.
+const TIGHT_CROP_ASPECT: f64 = 1.2;
 
 /// Circles tried as the dial's rim for a narrow pointer read without a template.
 const DIAL_HYPOTHESES: usize = 4;

@@ -440,3 +440,45 @@ fn a_tip_short_of_the_pointers_length_is_not_ok() {
         assert!(reason.contains("in doubt"), "{i}: {reason}");
     }
 }
+
+/// A meter dial of the benchmark's unseen-design views (number 95) whose rim is not found
+/// in the 768x432 zoomed view: the dial is then assumed centred, as in a tight crop, which
+/// this view is not, so the reading is `uncertain` with that reason (on the 420 views of
+/// seed 7171 one such reading was 2.7 dial units off with `ok`). A square crop of the same
+/// view about the dial is read as a crop.
+#[test]
+fn a_dial_assumed_centred_in_a_view_that_is_no_crop_is_doubted() {
+    use gaugebot_sim::DesignFamily;
+    let (spec, frame) = unseen_view(DesignFamily::MeterDial, 95);
+    let reader = Reader::new(spec, ReadOptions::default()).unwrap();
+    let r = reader.read(&frame.image);
+    assert_eq!(r.evidence.method, Some("centred-crop"), "{r:?}");
+    assert_eq!(r.status, Status::Uncertain, "{r:?}");
+    assert!(
+        r.reason
+            .as_deref()
+            .unwrap_or("")
+            .contains("not a crop of it"),
+        "{r:?}"
+    );
+    // The same view cropped square about the dial's truth box is no longer doubted so.
+    let [x, y, w, h] = frame.truth.gauges[0].bbox_px;
+    let side = w.max(h) * 1.1;
+    let (cx, cy) = (x + w / 2.0, y + h / 2.0);
+    let crop = image::imageops::crop_imm(
+        &frame.image,
+        (cx - side / 2.0).max(0.0) as u32,
+        (cy - side / 2.0).max(0.0) as u32,
+        side as u32,
+        side as u32,
+    )
+    .to_image();
+    let r = reader.read(&crop);
+    assert!(
+        !r.reason
+            .as_deref()
+            .unwrap_or("")
+            .contains("not a crop of it"),
+        "{r:?}"
+    );
+}

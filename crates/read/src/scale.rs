@@ -780,8 +780,9 @@ fn fit_stretch(offsets: &[(f64, f64)], mid_deg: f64) -> Option<(f64, Stretch)> {
     ))
 }
 
-/// The largest stretch sought, degrees at the scale's ends: a pivot off by 5 % of the
-/// ticks' radius along the scale's middle.
+/// The largest stretch term sought, degrees (a tick's shift a quarter turn from the
+/// scale's middle; at its ends the shift is this times the sine of half the sweep): a
+/// pivot off by 5 % of the ticks' radius along the scale's middle.
 const MAX_STRETCH_DEG: f64 = 3.0;
 
 /// Whether the scale's ends tell `best` from `rival` (`expected` spaced `step_deg` apart),
